@@ -1,0 +1,1 @@
+"""The ``savgs`` CLI and orchestration: MIL/SIL/HIL runners, replay, metrics, reports."""

@@ -1,0 +1,3 @@
+from savgs.cli import main
+
+raise SystemExit(main())

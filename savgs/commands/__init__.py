@@ -1,0 +1,1 @@
+"""Sub-commands of the savgs CLI, one module each."""
