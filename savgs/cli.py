@@ -18,7 +18,7 @@ from firmware_model.config import ConfigError
 COMMANDS = (
     "savgs.commands.geometry",
     "savgs.commands.simulate",
-    "savgs.commands.demo",
+    "savgs.commands.busload",
 )
 
 

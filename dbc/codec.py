@@ -1,0 +1,364 @@
+"""Encode and decode the frames of ``savgs.dbc`` with AUTOSAR E2E profile 2 protection.
+
+One job: turn physical signal values into CAN frames and back, exactly as the wire
+contract (``savgs.dbc``, DESIGN.md §5) says. Scaling and packing are cantools'; the CRC is
+``cantools.autosar.end_to_end`` (AUTOSAR E2E profile 2: CRC-8/H2F in byte 0 over bytes
+1..DLC-1 followed by ``DataIDList[counter]``, 4-bit alive counter in byte 1 bits 0-3).
+
+Data IDs. Profile 2 does not transmit the data ID: sender and receiver share a 16-entry
+``DataIDList`` per frame, indexed by the counter. The list is part of the contract and sits
+in the DBC as the frame attribute ``E2EDataIdBase``: ``DataIDList[c] = base + c``. The
+bases are 0x10 SAVGS_CMD, 0x20 BODY_ACC, 0x30 WHEEL_NODE, 0x40 ACT_DRIVE,
+0x50 SAVGS_STATUS, so no two frames share a data ID for any counter value and a frame
+received under the wrong ID fails its CRC. A DBC message is given to cantools by its data
+ID (an ``int``), not as a ``Message``: cantools only reads ``DataIDList`` from ARXML.
+
+Encoding refuses rather than alters: a value outside the signal's physical range (the DBC
+min/max), a NaN, a missing or unknown signal, or a counter outside 0..15 raises
+``EncodeError`` naming the frame and the signal; the sender clamps first. Inside the range
+cantools rounds the raw value half to even (Python ``round``). Decoding never raises on
+what arrives from a bus: unknown IDs, a wrong DLC, extended, remote, error or FD frames
+come back as a ``Decoded`` with ``error`` set. A frame whose ``crc_ok`` is false, or that
+has ``error`` or ``out_of_range`` set, must not be used (DESIGN.md §5).
+
+Imports nothing of the project (DESIGN.md §2).
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, NamedTuple
+
+import can
+import cantools
+from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
+from cantools.database.can import Database
+from cantools.database.can import Message as DbcMessage
+
+# The wire contract shipped beside this module.
+DEFAULT_DBC_PATH = Path(__file__).with_name("savgs.dbc")
+
+# E2E profile 2 layout (AUTOSAR PRS E2E protocol, profile 2): CRC in byte 0, counter in
+# the low nibble of byte 1, 16 counter values, one data ID per counter value.
+CRC_SIGNAL = "E2E_CRC"
+COUNTER_SIGNAL = "E2E_Counter"
+CRC_BYTE = 0
+COUNTER_BYTE = 1
+COUNTER_MASK = 0x0F
+COUNTER_MODULO = 16
+DATA_ID_MAX = 0xFF
+# Smallest frame profile 2 can protect: CRC byte + counter byte.
+E2E_MIN_DLC = 2
+
+# DBC frame attribute carrying DataIDList[0]; DataIDList[c] = base + c.
+DATA_ID_BASE_ATTRIBUTE = "E2EDataIdBase"
+
+# Classic CAN with 11-bit identifiers only (DESIGN.md §5).
+CLASSIC_CAN_MAX_DLC = 8
+STANDARD_ID_MAX = 0x7FF
+
+MS_PER_S = 1000.0
+# Half a quantisation step: the rounding margin of a raw value.
+HALF = 0.5
+
+SignalValues = Mapping[str, float]
+
+
+class DbcError(ValueError):
+    """The DBC is missing, unreadable or breaks the contract; names the file."""
+
+
+class EncodeError(ValueError):
+    """A frame cannot be encoded as asked; names the frame and, if any, the signal."""
+
+    def __init__(self, frame: str, signal: str | None, message: str) -> None:
+        self.frame, self.signal = frame, signal
+        where = f"{frame}.{signal}" if signal else frame
+        super().__init__(f"cannot encode {where}: {message}")
+
+
+@dataclass(frozen=True, slots=True)
+class FrameSpec:
+    """What the contract says about one frame (read once from the DBC)."""
+
+    name: str
+    frame_id: int
+    dlc: int
+    cycle_time_s: float | None
+    senders: tuple[str, ...]
+    data_ids: tuple[int, ...]  # DataIDList[counter], 16 entries
+    ranges: Mapping[str, tuple[float, float]]  # physical [min, max] per payload signal
+
+    @property
+    def signal_names(self) -> tuple[str, ...]:
+        """Payload signals in DBC order (the E2E CRC and counter excluded)."""
+        return tuple(self.ranges)
+
+
+class Decoded(NamedTuple):
+    """Result of decoding one received frame.
+
+    ``name`` is None for an unknown ID; ``signals`` holds physical values of the payload
+    signals (E2E CRC and counter excluded) and is empty when ``error`` is set; it is filled
+    even when ``crc_ok`` is false (for logs), but such values must not be used.
+    """
+
+    name: str | None
+    signals: dict[str, float]
+    counter: int | None
+    crc_ok: bool
+    error: str | None = None
+    out_of_range: tuple[str, ...] = ()
+
+    @property
+    def usable(self) -> bool:
+        """True if nothing is wrong with this frame on its own (counter and timeout
+        checks across frames are the receiver's job)."""
+        return self.error is None and self.crc_ok and not self.out_of_range
+
+
+def next_counter(counter: int) -> int:
+    """The E2E profile 2 alive counter after ``counter``: 0..15, wrapping 15 -> 0."""
+    return (counter + 1) % COUNTER_MODULO
+
+
+def data_id_list(base: int) -> tuple[int, ...]:
+    """Profile 2 ``DataIDList`` of a frame from its ``E2EDataIdBase`` attribute."""
+    return tuple(base + c for c in range(COUNTER_MODULO))
+
+
+class _Frame:
+    """Per-frame cache so encode/decode do no look-ups by name or attribute."""
+
+    __slots__ = ("bounds", "data_ids", "decode_bounds", "keys", "message", "spec")
+
+    def __init__(self, message: DbcMessage, spec: FrameSpec) -> None:
+        self.message = message
+        self.spec = spec
+        self.data_ids = spec.data_ids
+        self.keys = frozenset(spec.ranges)
+        self.bounds = tuple((name, lo, hi) for name, (lo, hi) in spec.ranges.items())
+        # A received raw value is in range if some in-range physical value rounds to it:
+        # widen by half a quantisation step so raw*scale float noise at the ends is no fault.
+        half_step = {sig.name: HALF * abs(sig.scale) for sig in message.signals}
+        self.decode_bounds = tuple((name, lo - half_step[name], hi + half_step[name])
+                                   for name, lo, hi in self.bounds)
+
+
+class Codec:
+    """Encoder/decoder for one loaded DBC (normally ``savgs.dbc``)."""
+
+    def __init__(self, database: Database, source: str = "<database>") -> None:
+        self._database = database
+        self._source = source
+        by_name: dict[str, _Frame] = {}
+        for message in database.messages:
+            frame = _Frame(message, _frame_spec(message, source))
+            by_name[message.name] = frame
+        self._by_name = by_name
+        self._by_id = {f.spec.frame_id: f for f in by_name.values()}
+        self._specs = MappingProxyType({name: f.spec for name, f in by_name.items()})
+
+    @property
+    def database(self) -> Database:
+        """The cantools database (read-only use: bus-load, dumps, choices)."""
+        return self._database
+
+    @property
+    def source(self) -> str:
+        """Where the DBC came from (a path, or ``<database>``)."""
+        return self._source
+
+    @property
+    def frames(self) -> Mapping[str, FrameSpec]:
+        """Every frame of the contract by name, in DBC order."""
+        return self._specs
+
+    def frame(self, name: str) -> FrameSpec:
+        """The spec of frame ``name``; ``EncodeError`` if the contract has none."""
+        return self._frame(name).spec
+
+    def choices(self, frame: str, signal: str) -> dict[int, str]:
+        """The value table (VAL_) of a signal, e.g. ``{0: 'INIT', 1: 'ACTIVE', ...}``."""
+        try:
+            sig = self._frame(frame).message.get_signal_by_name(signal)
+        except KeyError:
+            raise EncodeError(frame, signal, "no such signal") from None
+        return {int(k): str(v) for k, v in (sig.choices or {}).items()}
+
+    def encode_data(self, name: str, signals: SignalValues, counter: int) -> bytes:
+        """Payload of frame ``name`` from physical ``signals`` and alive ``counter``,
+        E2E CRC applied. Raises ``EncodeError`` instead of clamping."""
+        return self._encode(self._frame(name), signals, counter)
+
+    def encode(self, name: str, signals: SignalValues, counter: int,
+               timestamp_s: float = 0.0) -> can.Message:
+        """``encode_data`` wrapped in a classic-CAN, 11-bit ``can.Message``."""
+        frame = self._frame(name)
+        return can.Message(timestamp=timestamp_s, arbitration_id=frame.spec.frame_id,
+                           is_extended_id=False, data=self._encode(frame, signals, counter))
+
+    def _encode(self, frame: _Frame, signals: SignalValues, counter: int) -> bytes:
+        name = frame.spec.name
+        if signals.keys() != frame.keys:
+            raise _key_error(frame, signals)
+        try:
+            counter = operator.index(counter)
+        except TypeError:
+            raise EncodeError(name, COUNTER_SIGNAL, f"must be an integer, got {counter!r}") from None
+        if not 0 <= counter < COUNTER_MODULO:
+            raise EncodeError(name, COUNTER_SIGNAL, f"must be 0..{COUNTER_MODULO - 1}, got {counter}")
+        values: dict[str, Any] = {CRC_SIGNAL: 0, COUNTER_SIGNAL: counter}
+        for sig, lo, hi in frame.bounds:
+            value = signals[sig]
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise EncodeError(name, sig, f"must be a number, got {value!r}") from None
+            if not lo <= value <= hi:  # also catches NaN
+                raise EncodeError(name, sig, f"{value!r} outside the physical range [{lo}, {hi}]")
+            values[sig] = value
+        payload = frame.message.encode(values, scaling=True, padding=False, strict=False)
+        protected = apply_profile2_crc(payload, frame.data_ids[counter])
+        if protected is None:  # cannot happen for DLC >= 2, which loading enforces
+            raise EncodeError(name, None, "payload too short for E2E profile 2")
+        return bytes(protected)
+
+    def decode(self, msg: can.Message) -> Decoded:
+        """Decode a received message; problems are reported in the result, never raised."""
+        if msg.is_error_frame:
+            return Decoded(None, {}, None, False, "error frame")
+        frame = self._by_id.get(msg.arbitration_id)
+        if frame is None or msg.is_extended_id:
+            kind = "extended" if msg.is_extended_id else "standard"
+            return Decoded(None, {}, None, False, f"unknown {kind} frame ID 0x{msg.arbitration_id:X}")
+        name = frame.spec.name
+        if msg.is_remote_frame:
+            return Decoded(name, {}, None, False, "remote frame")
+        if msg.is_fd:
+            return Decoded(name, {}, None, False, "CAN FD frame on a classic CAN contract")
+        data = msg.data
+        if msg.dlc != frame.spec.dlc or len(data) != frame.spec.dlc:
+            return Decoded(name, {}, None, False,
+                           f"DLC {msg.dlc} ({len(data)} data bytes), expected {frame.spec.dlc}")
+        return self._decode_checked(frame, bytes(data))
+
+    def decode_data(self, frame_id: int, data: bytes) -> Decoded:
+        """Decode a raw payload of standard frame ``frame_id`` (same reporting as ``decode``)."""
+        frame = self._by_id.get(frame_id)
+        if frame is None:
+            return Decoded(None, {}, None, False, f"unknown standard frame ID 0x{frame_id:X}")
+        if len(data) != frame.spec.dlc:
+            return Decoded(frame.spec.name, {}, None, False,
+                           f"DLC {len(data)}, expected {frame.spec.dlc}")
+        return self._decode_checked(frame, bytes(data))
+
+    def _decode_checked(self, frame: _Frame, data: bytes) -> Decoded:
+        counter = data[COUNTER_BYTE] & COUNTER_MASK
+        crc_ok = bool(check_profile2_crc(data, frame.data_ids[counter]))
+        signals = frame.message.decode(data, decode_choices=False, scaling=True)
+        del signals[CRC_SIGNAL], signals[COUNTER_SIGNAL]
+        bad = [sig for sig, lo, hi in frame.decode_bounds if not lo <= signals[sig] <= hi]
+        return Decoded(frame.spec.name, signals, counter, crc_ok, None, tuple(bad))
+
+    def _frame(self, name: str) -> _Frame:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            known = ", ".join(self._by_name)
+            raise EncodeError(name, None, f"no such frame in {self._source} (known: {known})") from None
+
+
+def load_database(path: str | Path = DEFAULT_DBC_PATH) -> Database:
+    """Read a DBC file with cantools' strict checks; ``DbcError`` names the file."""
+    p = Path(path)
+    if not p.is_file():
+        raise DbcError(f"{p}: DBC file not found")
+    try:
+        db = cantools.database.load_file(str(p), database_format="dbc", strict=True)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DbcError(f"{p}: cannot read DBC: {exc}") from None
+    except cantools.Error as exc:  # base of every cantools parse / strict-check error
+        raise DbcError(f"{p}: invalid DBC: {exc}") from None
+    if not isinstance(db, Database) or not db.messages:
+        raise DbcError(f"{p}: DBC defines no CAN frames")
+    return db
+
+
+def load_codec(path: str | Path = DEFAULT_DBC_PATH) -> Codec:
+    """Load a DBC and build its codec; ``DbcError`` on anything wrong with the file."""
+    return Codec(load_database(path), str(path))
+
+
+def _frame_spec(message: DbcMessage, source: str) -> FrameSpec:
+    """Check one DBC message against the contract rules and describe it."""
+    where = f"{source}: frame {message.name}"
+    if message.is_extended_frame or message.frame_id > STANDARD_ID_MAX:
+        raise DbcError(f"{where}: not an 11-bit identifier")
+    if message.is_fd or not E2E_MIN_DLC <= message.length <= CLASSIC_CAN_MAX_DLC:
+        raise DbcError(f"{where}: DLC {message.length} is not classic CAN with room for E2E")
+    if message.is_multiplexed():
+        raise DbcError(f"{where}: multiplexed frames are not part of the contract")
+    _check_e2e_layout(message, where)
+    base = _attribute(message, DATA_ID_BASE_ATTRIBUTE)
+    base_max = DATA_ID_MAX - (COUNTER_MODULO - 1)
+    if base is None or not 0 <= base <= base_max:
+        raise DbcError(f"{where}: needs attribute {DATA_ID_BASE_ATTRIBUTE} in 0..{base_max}")
+    ranges: dict[str, tuple[float, float]] = {}
+    for sig in message.signals:
+        if sig.name in (CRC_SIGNAL, COUNTER_SIGNAL):
+            continue
+        if sig.minimum is None or sig.maximum is None:
+            raise DbcError(f"{where}: signal {sig.name} has no physical range")
+        _check_range_encodable(sig, where)
+        ranges[sig.name] = (float(sig.minimum), float(sig.maximum))
+    cycle_ms = message.cycle_time
+    return FrameSpec(name=message.name, frame_id=message.frame_id, dlc=message.length,
+                     cycle_time_s=cycle_ms / MS_PER_S if cycle_ms else None,
+                     senders=tuple(message.senders), data_ids=data_id_list(base),
+                     ranges=MappingProxyType(ranges))
+
+
+def _check_e2e_layout(message: DbcMessage, where: str) -> None:
+    """Profile 2 needs the CRC as all of byte 0 and the counter as byte 1 bits 0-3."""
+    expected = {CRC_SIGNAL: (CRC_BYTE * 8, 8), COUNTER_SIGNAL: (COUNTER_BYTE * 8, 4)}
+    for name, (start, length) in expected.items():
+        try:
+            sig = message.get_signal_by_name(name)
+        except KeyError:
+            raise DbcError(f"{where}: E2E profile 2 needs signal {name}") from None
+        if (sig.start, sig.length, sig.byte_order, sig.is_signed) != (start, length, "little_endian", False):
+            raise DbcError(f"{where}: {name} must be unsigned {start}|{length}@1+")
+        if (sig.scale, sig.offset) != (1, 0):
+            raise DbcError(f"{where}: {name} must be unscaled")
+
+
+def _check_range_encodable(sig: Any, where: str) -> None:
+    """The physical [min, max] must map into the raw integer range of the signal."""
+    lo_raw = -(1 << (sig.length - 1)) if sig.is_signed else 0
+    hi_raw = (1 << (sig.length - 1)) - 1 if sig.is_signed else (1 << sig.length) - 1
+    for value in (sig.minimum, sig.maximum):
+        raw = sig.conversion.numeric_scaled_to_raw(value)
+        if not (math.isfinite(raw) and lo_raw <= raw <= hi_raw):
+            raise DbcError(f"{where}: signal {sig.name} range [{sig.minimum}, {sig.maximum}] "
+                           f"does not fit its {sig.length}-bit raw value")
+
+
+def _attribute(message: DbcMessage, name: str) -> int | None:
+    attrs = message.dbc.attributes if message.dbc is not None else {}
+    attr = attrs.get(name)
+    return None if attr is None else int(attr.value)
+
+
+def _key_error(frame: _Frame, signals: SignalValues) -> EncodeError:
+    missing = sorted(frame.keys - signals.keys())
+    unknown = sorted(signals.keys() - frame.keys)
+    name = frame.spec.name
+    if missing:
+        return EncodeError(name, missing[0], f"missing (needs {', '.join(frame.spec.signal_names)})")
+    return EncodeError(name, unknown[0], f"unknown signal (known: {', '.join(frame.spec.signal_names)})")
