@@ -126,6 +126,14 @@ class CornerDesign:
                                   tyre_damping_n_s_m=self.params.tyre_damping_n_s_m)
 
 
+def modal_frequencies_hz(lin: LinearCornerParams) -> tuple[float, float]:
+    """Undamped body and wheel-hop frequencies of the two-mass model with k_eq and k_t."""
+    mass = np.diag([lin.sprung_mass_kg, lin.unsprung_mass_kg])
+    stiffness = np.array([[lin.k_eq_n_m, -lin.k_eq_n_m], [-lin.k_eq_n_m, lin.k_eq_n_m + lin.tyre_stiffness_n_m]])
+    omega_sq = np.sort(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real)
+    return float(math.sqrt(omega_sq[0]) / (2 * math.pi)), float(math.sqrt(omega_sq[1]) / (2 * math.pi))
+
+
 def load_vehicle(path: str | Path = DEFAULT_VEHICLE_PATH) -> VehicleParams:
     vehicle = load_yaml(VehicleParams, path)
     for name, corner in vehicle.corners.items():

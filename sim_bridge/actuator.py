@@ -29,8 +29,8 @@ RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 # Layout of the drive vector.
 (DV_INERTIA, DV_VISCOUS, DV_KV, DV_KI, DV_KP, DV_TORQUE_MAX, DV_POWER_MAX, DV_R_OUT, DV_K_VOLT,
- DV_OMEGA_MAX, DV_FOLLOW_MAX, DV_THETA_LO, DV_THETA_HI) = range(13)
-DRIVE_VECTOR_SIZE = 13
+ DV_OMEGA_MAX, DV_FOLLOW_MAX, DV_THETA_LO, DV_THETA_HI, DV_OMEGA_REF_MAX) = range(14)
+DRIVE_VECTOR_SIZE = 14
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,7 @@ class ActuatorParams:
     speed_loop_integral_ratio: float = bounded(ge=0, lt=1)
     position_loop_gain_1_s: float = bounded(gt=0, unit="1/s")
     max_following_error_rad: float = bounded(gt=0, unit="rad")
+    speed_reference_fraction: float = bounded(gt=0, le=1)
 
     def __post_init__(self) -> None:
         missing = {"peak", "continuous"} - set(self.limit_sets)
@@ -98,10 +99,11 @@ def drive_vector(params: ActuatorParams, limit_set: str, theta_range_rad: tuple[
     dv[DV_R_OUT], dv[DV_K_VOLT], dv[DV_OMEGA_MAX] = r_out, k_volt, params.max_output_speed_rad_s
     dv[DV_FOLLOW_MAX] = params.max_following_error_rad
     dv[DV_THETA_LO], dv[DV_THETA_HI] = theta_range_rad
+    dv[DV_OMEGA_REF_MAX] = params.speed_reference_fraction * params.max_output_speed_rad_s
     return dv
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def torque_window(dv: np.ndarray, omega_rad_s: float) -> tuple[float, float]:
     """Admissible output torque [lo, hi] at SL speed ω: torque limit ∩ back-EMF ∩ power.
 
@@ -123,13 +125,13 @@ def torque_window(dv: np.ndarray, omega_rad_s: float) -> tuple[float, float]:
     return lo, hi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def drive_torque(dv: np.ndarray, theta_ref: float, integ: float, theta: float, omega: float
                  ) -> tuple[float, float, bool]:
     """Output torque of the inner loops, the PI integrator rate, and whether it is limited."""
-    omega_max = dv[DV_OMEGA_MAX]
+    omega_ref_max = dv[DV_OMEGA_REF_MAX]
     omega_ref = dv[DV_KP] * (theta_ref - theta)
-    omega_ref = min(max(omega_ref, -omega_max), omega_max)
+    omega_ref = min(max(omega_ref, -omega_ref_max), omega_ref_max)
     err = omega_ref - omega
     demand = dv[DV_KV] * err + integ
     lo, hi = torque_window(dv, omega)
@@ -140,7 +142,7 @@ def drive_torque(dv: np.ndarray, theta_ref: float, integ: float, theta: float, o
     return torque, integ_rate, limited
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def reference_rate(dv: np.ndarray, omega_cmd: float, theta_ref: float, theta: float) -> float:
     """Rate of the integrated position reference: the command, stopped at the drive's soft
     angle limits and at the following-error bound."""
@@ -151,7 +153,7 @@ def reference_rate(dv: np.ndarray, omega_cmd: float, theta_ref: float, theta: fl
     return rate
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def battery_power_w(dv: np.ndarray, torque_n_m: float, omega_rad_s: float) -> float:
     """Electrical power drawn from the DC bus (negative when regenerating)."""
     return torque_n_m * omega_rad_s + dv[DV_R_OUT] * torque_n_m * torque_n_m

@@ -26,8 +26,8 @@ from firmware_model import geometry as geo
 from firmware_model.vehicle import CornerDesign
 from sim_bridge import actuator as act
 
-_wheel_state = numba.njit(cache=True)(geo.wheel_state)
-_sd_state = numba.njit(cache=True)(geo.sd_state)
+_wheel_state = numba.njit(cache=False)(geo.wheel_state)
+_sd_state = numba.njit(cache=False)(geo.sd_state)
 
 # State layout.
 (X_ZS, X_VS, X_TH_LW, X_W_LW, X_TH_SL, X_W_SL, X_TH_REF, X_INTEG,
@@ -45,7 +45,7 @@ PLANT_VECTOR_SIZE = 16
 OUT_SIZE = 12
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def _damper_force(pv: np.ndarray, v_comp: float) -> float:
     """Piecewise-linear damper force (compression +) at compression speed v_comp."""
     if v_comp >= 0.0:
@@ -58,7 +58,7 @@ def _damper_force(pv: np.ndarray, v_comp: float) -> float:
     return -(pv[PV_C3] * pv[PV_V3] + pv[PV_C4] * (v - pv[PV_V3]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def _rhs(x, height_m, height_rate_m_s, force_down_n, omega_cmd, pv, lk, dv, dx, out):
     m_s, m_u, g = pv[PV_MS], pv[PV_MU], pv[PV_G]
     th, w = x[X_TH_LW], x[X_W_LW]
@@ -125,7 +125,7 @@ def _rhs(x, height_m, height_rate_m_s, force_down_n, omega_cmd, pv, lk, dv, dx, 
     out[OUT_TH_REF] = x[X_TH_REF]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def rk4_run(x, k0, n_steps, dt_s, height_m, height_rate_m_s, force_down_n, omega_cmd, pv, lk, dv, out):
     """Advance ``x`` in place by ``n_steps`` RK4 steps from step index ``k0``.
 
@@ -158,7 +158,7 @@ def rk4_run(x, k0, n_steps, dt_s, height_m, height_rate_m_s, force_down_n, omega
             x[m] += dt_s / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def stored_energy_j(x, pv, lk, dv):
     """Kinetic + gravitational + spring energy (tyre work is counted as a flow)."""
     m_s, m_u, g = pv[PV_MS], pv[PV_MU], pv[PV_G]

@@ -1,0 +1,74 @@
+"""``savgs simulate``: one §4 scenario, passive vs SAVGS, JSON per DESIGN.md §8."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+from firmware_model.vehicle import DEFAULT_VEHICLE_PATH, corner_design, load_vehicle
+from savgs import mil
+from savgs.cli import UserError, emit_json
+from savgs.metrics import METRIC_KEYS, run_metrics
+from sim_bridge.actuator import DEFAULT_ACTUATOR_PATH, load_actuator
+from sim_bridge.scenarios import SCENARIO_NAMES, load_scenario, scenario_inputs
+
+PLANT_STEP_S = 2.5e-4  # DESIGN §3: random roads at 100 km/h carry content to ~280 Hz
+LEVELS = ("mil",)
+DEFAULT_SCENARIOS_PATH = Path(__file__).resolve().parents[2] / "config" / "scenarios.yaml"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="run a scenario, passive vs SAVGS")
+    p.add_argument("--scenario", required=True, choices=SCENARIO_NAMES)
+    p.add_argument("--level", default="mil", choices=LEVELS)
+    p.add_argument("--limits", choices=("peak", "continuous"), help="actuator limit set (default: scenario's)")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
+    p.add_argument("--seed", type=int, help="random-road seed (default: scenario's)")
+    p.add_argument("--passive-only", action="store_true", help="run only the passive suspension")
+    p.add_argument("--corner", default="rear")
+    p.add_argument("--vehicle", default=str(DEFAULT_VEHICLE_PATH))
+    p.add_argument("--actuator", default=str(DEFAULT_ACTUATOR_PATH))
+    p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS_PATH))
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=run)
+
+
+def simulate(args: argparse.Namespace) -> dict:
+    if args.duration is not None and not args.duration > 0:
+        raise UserError(f"--duration must be > 0, got {args.duration}")
+    corner = corner_design(load_vehicle(args.vehicle), args.corner)
+    actuator = load_actuator(args.actuator)
+    scenario = load_scenario(args.scenarios, args.scenario)
+    try:
+        inputs = scenario_inputs(scenario, PLANT_STEP_S, args.duration, args.seed)
+    except ValueError as exc:
+        raise UserError(f"scenario {args.scenario}: {exc}") from None
+    if args.limits:
+        inputs = dataclasses.replace(inputs, limits=args.limits)
+    t0 = time.perf_counter()
+    passive = mil.run_passive(corner, actuator, inputs)
+    wall = time.perf_counter() - t0
+    load = corner.static_tyre_load_n
+    report: dict = {
+        "scenario": args.scenario, "level": args.level, "duration_s": passive.duration_s,
+        "limits": inputs.limits, "passive": run_metrics(passive.out, load),
+        "energy_residual_rel": passive.energy_residual_rel(),
+        "realtime_factor": passive.duration_s / wall,
+    }
+    if not args.passive_only:
+        raise UserError("the SAVGS controller is not available yet; use --passive-only")
+    return report
+
+
+def run(args: argparse.Namespace) -> int:
+    report = simulate(args)
+    if args.json:
+        emit_json(report)
+        return 0
+    print(f"{'metric':22s} {'passive':>12s}")
+    for key in METRIC_KEYS:
+        print(f"{key:22s} {report['passive'][key]:12.4g}")
+    print(f"energy residual (rel)  {report['energy_residual_rel']:.2e}; realtime x{report['realtime_factor']:.0f}")
+    return 0
