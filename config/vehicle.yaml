@@ -36,15 +36,16 @@ corners:
       sd_lower_e: [0.5393, 0.1114]     # on the lower wishbone
       sl_pivot_g: [0.6178, -0.2808]    # SD ~0.40 m long, leaning ~11 deg outwards
     # Nonlinear damper, force at the damper (compression positive) against compression speed.
-    # §2.2.1 gives only the low-speed compression slope 24240 N s/m. The knee speeds and the
-    # high-speed slopes are chosen (digressive valves, rebound firmer than bump as usual) so that
-    # the PSD-based best linear fit of §2.2.1 comes out near 9940 N s/m (test_damper_fit.py).
+    # §2.2.1 gives only the low-speed compression slope 24240 N s/m (rebound low-speed taken
+    # equal). The knees and high-speed slopes are chosen (digressive valves, rebound firmer than
+    # bump at speed, as usual) so that the PSD fit of §2.2.1 gives ~9900 N s/m (paper: 9940,
+    # test_damper_fit.py), which also keeps the passive bump peak at 7.1 m/s² (paper: 7.4).
     damper:
       compression_low_n_s_m: 24240.0
-      compression_knee_m_s: 0.05
-      compression_high_n_s_m: 3500.0
+      compression_knee_m_s: 0.02
+      compression_high_n_s_m: 3000.0
       rebound_low_n_s_m: 24240.0
-      rebound_knee_m_s: 0.08
+      rebound_knee_m_s: 0.02
       rebound_high_n_s_m: 6000.0
   front:
     axle_weight_fraction: 0.43
@@ -67,8 +68,8 @@ corners:
       sl_pivot_g: [0.6354, -0.2800]
     damper:
       compression_low_n_s_m: 24240.0
-      compression_knee_m_s: 0.05
-      compression_high_n_s_m: 3500.0
+      compression_knee_m_s: 0.02
+      compression_high_n_s_m: 3000.0
       rebound_low_n_s_m: 24240.0
-      rebound_knee_m_s: 0.08
+      rebound_knee_m_s: 0.02
       rebound_high_n_s_m: 6000.0

@@ -19,6 +19,8 @@ COMMANDS = (
     "savgs.commands.geometry",
     "savgs.commands.simulate",
     "savgs.commands.busload",
+    "savgs.commands.demo",
+    "savgs.commands.synth",
 )
 
 

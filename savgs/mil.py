@@ -51,6 +51,7 @@ def run_passive(corner: CornerDesign, actuator: ActuatorParams, inputs: Scenario
     n = n_steps_of(inputs)
     out = np.zeros((n, plant.OUT_SIZE))
     h, hd, f = plant_arrays(inputs)
+    plant.rk4_run(x.copy(), 0, 1, inputs.dt_s, h, hd, f, 0.0, setup.pv, setup.lk, setup.dv, out)  # JIT warm-up
     t0 = time.perf_counter()
     plant.rk4_run(x, 0, n, inputs.dt_s, h, hd, f, 0.0, setup.pv, setup.lk, setup.dv, out)
     return PlantRun(setup, out, x_start, x, inputs.dt_s, time.perf_counter() - t0)

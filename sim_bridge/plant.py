@@ -41,8 +41,8 @@ PLANT_VECTOR_SIZE = 16
 
 # Per-step outputs (at the start of each step).
 (OUT_ZS_ACC, OUT_ZU_ACC, OUT_TRAVEL, OUT_TH_SL, OUT_W_SL, OUT_TYRE_FORCE, OUT_TORQUE,
- OUT_P_BATTERY, OUT_P_DAMPER, OUT_LIMITED, OUT_F_SD, OUT_TH_REF) = range(12)
-OUT_SIZE = 12
+ OUT_P_BATTERY, OUT_P_DAMPER, OUT_LIMITED, OUT_F_SD, OUT_TH_REF, OUT_TYRE_DEFL) = range(13)
+OUT_SIZE = 13
 
 
 @numba.njit(cache=False)
@@ -123,6 +123,7 @@ def _rhs(x, height_m, height_rate_m_s, force_down_n, omega_cmd, pv, lk, dv, dx, 
     out[OUT_LIMITED] = 1.0 if limited else 0.0
     out[OUT_F_SD] = f_sd
     out[OUT_TH_REF] = x[X_TH_REF]
+    out[OUT_TYRE_DEFL] = defl - pv[PV_TYRE_DEFL0]
 
 
 @numba.njit(cache=False)

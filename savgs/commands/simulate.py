@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import time
 from pathlib import Path
 
 from firmware_model.vehicle import DEFAULT_VEHICLE_PATH, corner_design, load_vehicle
@@ -19,6 +18,19 @@ LEVELS = ("mil",)
 DEFAULT_SCENARIOS_PATH = Path(__file__).resolve().parents[2] / "config" / "scenarios.yaml"
 
 
+@dataclasses.dataclass(frozen=True)
+class ScenarioResult:
+    report: dict
+    runs: dict[str, mil.PlantRun]
+
+
+def add_common_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--corner", default="rear")
+    p.add_argument("--vehicle", default=str(DEFAULT_VEHICLE_PATH))
+    p.add_argument("--actuator", default=str(DEFAULT_ACTUATOR_PATH))
+    p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS_PATH))
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run a scenario, passive vs SAVGS")
     p.add_argument("--scenario", required=True, choices=SCENARIO_NAMES)
@@ -27,17 +39,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
     p.add_argument("--seed", type=int, help="random-road seed (default: scenario's)")
     p.add_argument("--passive-only", action="store_true", help="run only the passive suspension")
-    p.add_argument("--corner", default="rear")
-    p.add_argument("--vehicle", default=str(DEFAULT_VEHICLE_PATH))
-    p.add_argument("--actuator", default=str(DEFAULT_ACTUATOR_PATH))
-    p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS_PATH))
+    add_common_arguments(p)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=run)
 
 
-def simulate(args: argparse.Namespace) -> dict:
+def run_scenario(args: argparse.Namespace) -> ScenarioResult:
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0, got {args.duration}")
+    if not args.passive_only:
+        raise UserError("the SAVGS controller is not available yet; use --passive-only")
     corner = corner_design(load_vehicle(args.vehicle), args.corner)
     actuator = load_actuator(args.actuator)
     scenario = load_scenario(args.scenarios, args.scenario)
@@ -47,28 +58,34 @@ def simulate(args: argparse.Namespace) -> dict:
         raise UserError(f"scenario {args.scenario}: {exc}") from None
     if args.limits:
         inputs = dataclasses.replace(inputs, limits=args.limits)
-    t0 = time.perf_counter()
     passive = mil.run_passive(corner, actuator, inputs)
-    wall = time.perf_counter() - t0
-    load = corner.static_tyre_load_n
     report: dict = {
         "scenario": args.scenario, "level": args.level, "duration_s": passive.duration_s,
-        "limits": inputs.limits, "passive": run_metrics(passive.out, load),
+        "limits": inputs.limits, "passive": run_metrics(passive.out, corner.static_tyre_load_n),
         "energy_residual_rel": passive.energy_residual_rel(),
-        "realtime_factor": passive.duration_s / wall,
+        "realtime_factor": passive.duration_s / passive.wall_s,
     }
-    if not args.passive_only:
-        raise UserError("the SAVGS controller is not available yet; use --passive-only")
-    return report
+    return ScenarioResult(report, {"passive": passive})
+
+
+def print_table(report: dict) -> None:
+    labels = [k for k in ("passive", "savgs") if k in report]
+    print(f"{report['scenario']} at {report['level']}, {report['duration_s']:.1f} s, limits {report['limits']}")
+    print(f"{'metric':22s}" + "".join(f"{k:>12s}" for k in labels) + ("       ratio" if "ratio" in report else ""))
+    for key in METRIC_KEYS:
+        row = f"{key:22s}" + "".join(f"{report[k][key]:12.4g}" for k in labels)
+        if "ratio" in report:
+            r = report["ratio"][key]
+            row += f"{r:12.3f}" if r is not None else f"{'-':>12s}"
+        print(row)
+    print(f"energy residual (rel) {report['energy_residual_rel']:.1e}; "
+          f"real-time factor {report['realtime_factor']:.0f}")
 
 
 def run(args: argparse.Namespace) -> int:
-    report = simulate(args)
+    report = run_scenario(args).report
     if args.json:
         emit_json(report)
-        return 0
-    print(f"{'metric':22s} {'passive':>12s}")
-    for key in METRIC_KEYS:
-        print(f"{key:22s} {report['passive'][key]:12.4g}")
-    print(f"energy residual (rel)  {report['energy_residual_rel']:.2e}; realtime x{report['realtime_factor']:.0f}")
+    else:
+        print_table(report)
     return 0
