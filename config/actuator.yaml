@@ -34,3 +34,7 @@ max_following_error_rad: 0.35        # reference clamped to within 20 deg of the
 # The speed loop's reference is limited below the 137 rpm no-load speed so that the speed
 # overshoot of a torque-limited loop (measured ~3 % with peak limits) stays under it.
 speed_reference_fraction: 0.95
+# §4.2.1 presents regeneration as a potential of the SAVGS, not a feature of the actuator
+# studied: braking energy goes to the drive's brake chopper, the battery supplies only the
+# positive electrical power. true = credit regenerated energy to the battery.
+regenerative: false

@@ -13,6 +13,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+_DEFAULT_MODE = 0o666
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
 
 @contextlib.contextmanager
 def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO]:
@@ -20,6 +28,7 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO]:
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.chmod(tmp, _DEFAULT_MODE & ~_current_umask())  # mkstemp makes 0600; give the usual 0644
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh

@@ -1,17 +1,23 @@
-"""Model-in-the-loop runs: the nonlinear plant (and, for SAVGS, the firmware step) called
-directly, no bus (DESIGN.md §1). Passive = SL locked at its nominal angle (§4)."""
+"""Model-in-the-loop runs: the nonlinear plant (and, for SAVGS, the firmware step with the
+sensor models) called directly, no bus (DESIGN.md §1). Passive = SL locked at its nominal
+angle (§4)."""
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_model.step import ControlInputs, FirmwareController
 from firmware_model.vehicle import CornerDesign
 from sim_bridge import plant
 from sim_bridge.actuator import ActuatorParams
 from sim_bridge.scenarios import ScenarioInputs
+from sim_bridge.sensors import Sensor
+
+LIMIT_RTOL = 1e-9  # float round-off on a clamped torque or power
 
 
 @dataclass(frozen=True, eq=False)
@@ -24,6 +30,7 @@ class PlantRun:
     x_end: np.ndarray
     dt_s: float
     wall_s: float
+    setup_limits: str = "peak"
 
     @property
     def duration_s(self) -> float:
@@ -54,4 +61,67 @@ def run_passive(corner: CornerDesign, actuator: ActuatorParams, inputs: Scenario
     plant.rk4_run(x.copy(), 0, 1, inputs.dt_s, h, hd, f, 0.0, setup.pv, setup.lk, setup.dv, out)  # JIT warm-up
     t0 = time.perf_counter()
     plant.rk4_run(x, 0, n, inputs.dt_s, h, hd, f, 0.0, setup.pv, setup.lk, setup.dv, out)
-    return PlantRun(setup, out, x_start, x, inputs.dt_s, time.perf_counter() - t0)
+    return PlantRun(setup, out, x_start, x, inputs.dt_s, time.perf_counter() - t0, inputs.limits)
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopRun(PlantRun):
+    """A SAVGS run: plant outputs plus the commands the firmware sent, one per cycle."""
+
+    commands_rad_s: np.ndarray = None  # type: ignore[assignment]
+    clamped_cycles: int = 0
+
+
+def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioInputs,
+              controller: FirmwareController, sensors: dict[str, Sensor]) -> ClosedLoopRun:
+    """Firmware step at its rate against the nonlinear plant, with the sensor models (§4.1).
+
+    The command computed from the samples at t_k drives the actuator from t_k on (no
+    compute or bus delay: that is what SIL and HIL add)."""
+    setup = plant.plant_setup(corner, actuator, inputs.limits, locked=False)
+    exo_rad = math.radians(inputs.theta_e_offset_deg)
+    x = plant.equilibrium_state(setup, corner.theta_sl_from_offset(inputs.theta_e_offset_deg))
+    x_start = x.copy()
+    n = n_steps_of(inputs)
+    sub = round(1.0 / (controller.rate_hz * inputs.dt_s))
+    if abs(sub * controller.rate_hz * inputs.dt_s - 1.0) > 1e-9:
+        raise ValueError(f"controller rate {controller.rate_hz} Hz is not a whole number of {inputs.dt_s} s plant steps")
+    out = np.zeros((n, plant.OUT_SIZE))
+    now = np.zeros(plant.OUT_SIZE)
+    h, hd, f = plant_arrays(inputs)
+    n_cycles = -(-n // sub)
+    commands = np.zeros(n_cycles)
+    s_acc, s_unsprung, s_lvdt, s_enc = (sensors[k] for k in ("sprung_accel", "unsprung_accel", "lvdt", "encoder"))
+    period_s = 1.0 / controller.rate_hz
+    theta_min0 = corner.theta_sl_min0_rad
+    two_pi = 2.0 * math.pi
+    clamped = 0
+    plant.outputs_now(x, h[0], hd[0], f[0], setup.pv, setup.lk, setup.dv, now)  # JIT warm-up
+    plant.rk4_run(x.copy(), 0, 1, inputs.dt_s, h, hd, f, 0.0, setup.pv, setup.lk, setup.dv, out)
+    t0 = time.perf_counter()
+    for j in range(n_cycles):
+        k = j * sub
+        plant.outputs_now(x, h[2 * k], hd[2 * k], f[2 * k], setup.pv, setup.lk, setup.dv, now)
+        meas = ControlInputs(s_acc.sample(now[plant.OUT_ZS_ACC]), s_unsprung.sample(now[plant.OUT_ZU_ACC]),
+                             s_lvdt.sample(now[plant.OUT_TRAVEL]),
+                             s_enc.sample((now[plant.OUT_TH_SL] - theta_min0) % two_pi), period_s)
+        if j == 0:
+            controller.reset(meas, exo_rad)
+        step = controller.step_detail(meas, exo_rad)
+        commands[j] = step.sl_speed_cmd_rad_s
+        clamped += step.clamped
+        plant.rk4_run(x, k, min(sub, n - k), inputs.dt_s, h, hd, f, step.sl_speed_cmd_rad_s, setup.pv, setup.lk,
+                      setup.dv, out)
+    wall = time.perf_counter() - t0
+    return ClosedLoopRun(setup, out, x_start, x, inputs.dt_s, wall, inputs.limits, commands, clamped)
+
+
+def limits_respected(run: PlantRun, actuator: ActuatorParams, max_command_rad_s: float) -> bool:
+    """Torque, battery power and speed within the limit set; every command within ±max."""
+    lim = actuator.limit_sets[run.setup_limits]
+    ok = (np.max(np.abs(run.out[:, plant.OUT_TORQUE])) <= lim.torque_n_m * (1 + LIMIT_RTOL)
+          and np.max(run.out[:, plant.OUT_P_BATTERY]) <= lim.power_w * (1 + LIMIT_RTOL)
+          and np.max(np.abs(run.out[:, plant.OUT_W_SL])) <= actuator.max_output_speed_rad_s)
+    if isinstance(run, ClosedLoopRun):
+        ok = ok and bool(np.max(np.abs(run.commands_rad_s)) <= max_command_rad_s)
+    return bool(ok)

@@ -4,8 +4,9 @@ The drive integrates the SL speed command to a position reference, closes a P po
 and a PI speed loop (the inner loops of Arana et al. 2015 that eq. 17 lumps into a 17.8 Hz
 first-order lag), and clamps its output torque to a window set by the torque limit, the
 back-EMF (no motoring torque beyond the 137 rpm no-load speed) and the electrical power
-limit (battery power = T ω + R_out T², never above P_max). Battery power and gearbox loss
-are outputs.
+limit (electrical power = T ω + R_out T², never above P_max). Battery power (regeneration
+only if configured: §4.2.1 names it as a potential, not a feature) and gearbox loss are
+outputs.
 
 The per-step functions are numba-compiled pure float code, called from the compiled plant;
 the parameters travel as one flat array built by ``drive_vector``.
@@ -29,8 +30,8 @@ RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 # Layout of the drive vector.
 (DV_INERTIA, DV_VISCOUS, DV_KV, DV_KI, DV_KP, DV_TORQUE_MAX, DV_POWER_MAX, DV_R_OUT, DV_K_VOLT,
- DV_OMEGA_MAX, DV_FOLLOW_MAX, DV_THETA_LO, DV_THETA_HI, DV_OMEGA_REF_MAX) = range(14)
-DRIVE_VECTOR_SIZE = 14
+ DV_OMEGA_MAX, DV_FOLLOW_MAX, DV_THETA_LO, DV_THETA_HI, DV_OMEGA_REF_MAX, DV_REGEN) = range(15)
+DRIVE_VECTOR_SIZE = 15
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,7 @@ class ActuatorParams:
     position_loop_gain_1_s: float = bounded(gt=0, unit="1/s")
     max_following_error_rad: float = bounded(gt=0, unit="rad")
     speed_reference_fraction: float = bounded(gt=0, le=1)
+    regenerative: bool = False
 
     def __post_init__(self) -> None:
         missing = {"peak", "continuous"} - set(self.limit_sets)
@@ -100,6 +102,7 @@ def drive_vector(params: ActuatorParams, limit_set: str, theta_range_rad: tuple[
     dv[DV_FOLLOW_MAX] = params.max_following_error_rad
     dv[DV_THETA_LO], dv[DV_THETA_HI] = theta_range_rad
     dv[DV_OMEGA_REF_MAX] = params.speed_reference_fraction * params.max_output_speed_rad_s
+    dv[DV_REGEN] = 1.0 if params.regenerative else 0.0
     return dv
 
 
@@ -155,5 +158,9 @@ def reference_rate(dv: np.ndarray, omega_cmd: float, theta_ref: float, theta: fl
 
 @numba.njit(cache=False)
 def battery_power_w(dv: np.ndarray, torque_n_m: float, omega_rad_s: float) -> float:
-    """Electrical power drawn from the DC bus (negative when regenerating)."""
-    return torque_n_m * omega_rad_s + dv[DV_R_OUT] * torque_n_m * torque_n_m
+    """Electrical power drawn from the DC bus. Braking power is returned to the bus only by a
+    regenerative drive; otherwise the drive burns it in its brake chopper and draws 0."""
+    power = torque_n_m * omega_rad_s + dv[DV_R_OUT] * torque_n_m * torque_n_m
+    if dv[DV_REGEN] < 0.5 and power < 0.0:
+        return 0.0
+    return power

@@ -160,6 +160,13 @@ def rk4_run(x, k0, n_steps, dt_s, height_m, height_rate_m_s, force_down_n, omega
 
 
 @numba.njit(cache=False)
+def outputs_now(x, height_m, height_rate_m_s, force_down_n, pv, lk, dv, out):
+    """The per-step outputs at state ``x`` (what a sensor sees at this instant)."""
+    dx = np.empty(x.shape[0])
+    _rhs(x, height_m, height_rate_m_s, force_down_n, 0.0, pv, lk, dv, dx, out)
+
+
+@numba.njit(cache=False)
 def stored_energy_j(x, pv, lk, dv):
     """Kinetic + gravitational + spring energy (tyre work is counted as a flow)."""
     m_s, m_u, g = pv[PV_MS], pv[PV_MU], pv[PV_G]

@@ -1,0 +1,58 @@
+# H-infinity controller of the SAVGS rear corner (paper §3, Fig. 13) and its discretisation.
+# Read by firmware_model.hinf.HinfConfig (section "hinf") and firmware_model.discretise
+# .DiscretisationConfig (section "discretisation"); the corner itself comes from config/vehicle.yaml.
+
+hinf:
+  input_weights:                     # W_w, eq. 20: maximum expected exogenous inputs
+    zlin_command_m: 0.02             # W_w1: exogenous z_lin^e command
+    road_velocity_m_s: 0.25          # W_w2: road velocity ż_r
+    load_force_n: 1000.0             # W_w3: load-transfer force F_zs
+  output_weights:                    # W_z, eq. 22: 1/DC gain = maximum expected output
+    tracking_gain_per_s: 285.7142857142857   # W_z1 = (1/0.0035)/s; integrator shared with M
+    sprung_acceleration: {gain: 1.1111111111111112, pole_hz: 10.0}   # W_z2 = (1/0.9)/(s/(2π10)+1)
+    tyre_deflection: {gain: 200.0, pole_hz: 5.0}                     # W_z3 = (1/0.005)/(s/(2π5)+1)
+    actuator_displacement: {gain: 1.0}                               # W_z4 = 1, on z_lin
+    actuator_command: {gain: 10.0, zero_hz: 15.0, pole_hz: 100.0}    # W_z5 on u (DESIGN §4): 10 → ~67 (§3.6.2)
+  tracking_weight_realisation: lag_after_m   # W_z1 = g/(s/ω_M+1)·M: 11-state plant, K 12 states (paper §3.6.2);
+                                   # shared_integrator (z1 = g·x_M) gives K 11 states, same gamma and K(jω)
+  in_loop_zero_hz: 1.0               # M = (s/(2π·1)+1)/s, eq. 21
+  actuator_bandwidth_hz: 17.8        # P_IL = 1/(s/(2π·17.8)+1), eq. 17 (small-amplitude fit, Fig. 12)
+  regularisation:                    # not in the paper: makes D21 full row rank and z_lin reachable from w
+    fraction: 0.01                   # ~1 % of the specs below (DESIGN §4); gamma insensitive over 1000x
+    zs_acc_spec_m_s2: 0.15           # §4.1 sprung accelerometer spec (3 sigma)
+    zu_acc_spec_m_s2: 0.30           # §4.1 unsprung accelerometer spec (3 sigma)
+    lvdt_spec_m: 0.001               # §4.1 displacement spec (3 sigma); Δl̇_s is its derivative ...
+    lvdt_derivative_bandwidth_hz: 200.0   # ... taken over the 200 Hz measurement filter bandwidth (§4.1)
+    max_equivalent_speed_m_s: 0.28   # 137 rpm (Table A.4) = 14.3 rad/s × alpha 19.6 mm/rad (DESIGN §3)
+  bisection:                         # DESIGN §4: own bisection with sb10fd, never control.hinfsyn
+    gamma_start: 10.0                # first trial; grown by growth_factor until accepted
+    gamma_max: 10000.0               # give up above this
+    growth_factor: 2.0               # bracket growth/shrink per step
+    rel_tol: 0.001                   # stop when gamma_hi/gamma_lo - 1 <= rel_tol
+    max_trials: 80                   # hard cap on sb10fd calls
+    synthesis_factor: 1.07           # final controller at 1.07 × best accepted gamma (DESIGN §4: 1.05–1.1)
+    call_timeout_s: 30.0             # per sb10fd call; a singular plant can spin > 10 min
+    slycot_tol: 1.0e-8               # sb10fd rcond tolerance (its default is sqrt(eps) ≈ 1.5e-8)
+  norm_check:                        # independent closed-loop check before a gamma is accepted
+    omega_min_rad_s: 1.0e-3
+    omega_max_rad_s: 1.0e+5          # well past the fastest closed-loop pole (~440 Hz)
+    grid_points: 3000                # dense log grid (plus ω = 0 and ω = ∞)
+    refine_peaks: 4                  # local maxima refined
+    refine_points: 60                # points per refinement round between the grid neighbours
+    refine_rounds: 3
+    stability_margin_rad_s: 1.0e-9   # closed-loop poles must satisfy Re < -margin
+  rank_check:                        # solvability assumptions checked before calling slycot
+    omega_min_rad_s: 1.0e-3
+    omega_max_rad_s: 1.0e+5
+    grid_points: 400                 # plus ω = 0
+    rel_tol: 1.0e-12                 # σ_min/σ_max below this = rank deficient: exact (structural) loss
+                                     # shows as ~1e-16; fraction 1e-4 regularisation still gives ~1e-9
+  analysis:                          # frequency grid of the SVD (Fig. 14–16) and Bode (Fig. 17–18) data
+    freq_min_hz: 0.01
+    freq_max_hz: 1000.0
+    points: 500
+    attenuation_check_hz: 2.0        # road→sprung acceleration check near the sprung-mass resonance (§3.6.2)
+
+discretisation:
+  rate_hz: 1000.0                    # daemon rate; Tustin is 5 % off at 100 Hz here, 19 % at 500 Hz (DESIGN §4)
+  check_frequency_hz: 100.0          # where the Tustin vs continuous response error is reported
