@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from firmware_model.artifact import ControllerArtifact, load_artifact, to_json_text, write_artifact
-from firmware_model.config import ConfigError, file_sha256
+from firmware_model.config import ConfigError
 from firmware_model.linear_model import StateSpace
 from firmware_model.vehicle import DEFAULT_VEHICLE_PATH
 from savgs.cli import main
+from savgs.commands.synth import controller_config_hash
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "config" / "controller.yaml"
@@ -93,7 +94,7 @@ def test_savgs_synth_json_contract(tmp_path: Path, capsys: pytest.CaptureFixture
     assert report["artifact"] == str(out) and report["order"] == 12 and report["fs_hz"] == 1000.0
     assert report["discrete_stable"] is True
     assert report["gamma_checked_norm"] <= report["gamma"]
-    digest = file_sha256(config, DEFAULT_VEHICLE_PATH)
+    digest = controller_config_hash(config, DEFAULT_VEHICLE_PATH, "rear")
     art = load_artifact(out, expected_config_hash=digest)
     assert art.order == report["order"] and art.gamma == report["gamma"]
     data_dir = out.parent / "synth"
@@ -105,7 +106,7 @@ def test_savgs_synth_json_contract(tmp_path: Path, capsys: pytest.CaptureFixture
     # change the config: the artifact is now stale
     config.write_text(config.read_text() + "\n# edited\n")
     with pytest.raises(ConfigError, match="stale"):
-        load_artifact(out, expected_config_hash=file_sha256(config, DEFAULT_VEHICLE_PATH))
+        load_artifact(out, expected_config_hash=controller_config_hash(config, DEFAULT_VEHICLE_PATH, "rear"))
 
 
 def test_savgs_synth_bad_weights_exit_2_naming_the_condition(tmp_path: Path,

@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     ns = argparse.Namespace(**vars(args), scenario="bump", level="mil", limits=None, duration=None, seed=None,
-                            passive_only=True)
+                            passive_only=False)
     result = run_scenario(ns)
     print_table(result.report)
     out_dir = Path(args.out)

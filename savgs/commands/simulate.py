@@ -6,16 +6,22 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from firmware_model.step import DEFAULT_FIRMWARE_PATH, FirmwareController, load_firmware_params
 from firmware_model.vehicle import DEFAULT_VEHICLE_PATH, corner_design, load_vehicle
 from savgs import mil
 from savgs.cli import UserError, emit_json
-from savgs.metrics import METRIC_KEYS, run_metrics
+from savgs.commands.synth import DEFAULT_CONFIG as DEFAULT_CONTROLLER_CONFIG
+from savgs.controller_source import obtain_controller
+from savgs.metrics import METRIC_KEYS, ratios, run_metrics
 from sim_bridge.actuator import DEFAULT_ACTUATOR_PATH, load_actuator
 from sim_bridge.scenarios import SCENARIO_NAMES, load_scenario, scenario_inputs
+from sim_bridge.sensors import load_sensors, make_sensors
 
 PLANT_STEP_S = 2.5e-4  # DESIGN §3: random roads at 100 km/h carry content to ~280 Hz
-LEVELS = ("mil",)
-DEFAULT_SCENARIOS_PATH = Path(__file__).resolve().parents[2] / "config" / "scenarios.yaml"
+LEVELS = ("mil",)  # sil and hil arrive with the daemon and the simulator bridge
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+DEFAULT_SCENARIOS_PATH = CONFIG_DIR / "scenarios.yaml"
+DEFAULT_SENSORS_PATH = CONFIG_DIR / "sensors.yaml"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,6 +35,10 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default=str(DEFAULT_VEHICLE_PATH))
     p.add_argument("--actuator", default=str(DEFAULT_ACTUATOR_PATH))
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS_PATH))
+    p.add_argument("--sensors", default=str(DEFAULT_SENSORS_PATH))
+    p.add_argument("--firmware", default=str(DEFAULT_FIRMWARE_PATH), help="firmware step YAML")
+    p.add_argument("--controller-config", default=DEFAULT_CONTROLLER_CONFIG, help="controller (weights) YAML")
+    p.add_argument("--controller", help="controller artifact (default out/controller.json, rebuilt if stale)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -47,8 +57,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run_scenario(args: argparse.Namespace) -> ScenarioResult:
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0, got {args.duration}")
-    if not args.passive_only:
-        raise UserError("the SAVGS controller is not available yet; use --passive-only")
     corner = corner_design(load_vehicle(args.vehicle), args.corner)
     actuator = load_actuator(args.actuator)
     scenario = load_scenario(args.scenarios, args.scenario)
@@ -59,13 +67,30 @@ def run_scenario(args: argparse.Namespace) -> ScenarioResult:
     if args.limits:
         inputs = dataclasses.replace(inputs, limits=args.limits)
     passive = mil.run_passive(corner, actuator, inputs)
-    report: dict = {
-        "scenario": args.scenario, "level": args.level, "duration_s": passive.duration_s,
-        "limits": inputs.limits, "passive": run_metrics(passive.out, corner.static_tyre_load_n),
-        "energy_residual_rel": passive.energy_residual_rel(),
-        "realtime_factor": passive.duration_s / passive.wall_s,
-    }
-    return ScenarioResult(report, {"passive": passive})
+    load = corner.static_tyre_load_n
+    report: dict = {"scenario": args.scenario, "level": args.level, "duration_s": passive.duration_s,
+                    "limits": inputs.limits, "passive": run_metrics(passive.out, load)}
+    runs: dict[str, mil.PlantRun] = {"passive": passive}
+    if args.passive_only:
+        report.update(limits_respected=True, energy_residual_rel=passive.energy_residual_rel(),
+                      realtime_factor=passive.duration_s / passive.wall_s)
+        return ScenarioResult(report, runs)
+    artifact = obtain_controller(args.controller, config_path=args.controller_config, vehicle_path=args.vehicle,
+                                 corner_name=args.corner)
+    controller = FirmwareController(artifact, corner, load_firmware_params(args.firmware))
+    sensors = make_sensors(load_sensors(args.sensors), args.seed)
+    try:
+        active = mil.run_savgs(corner, actuator, inputs, controller, sensors)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    runs["savgs"] = active
+    report["savgs"] = run_metrics(active.out, load)
+    report["ratio"] = ratios(report["savgs"], report["passive"])
+    report["limits_respected"] = mil.limits_respected(active, actuator, controller.max_speed_rad_s)
+    report["energy_residual_rel"] = max(passive.energy_residual_rel(), active.energy_residual_rel())
+    report["realtime_factor"] = passive.duration_s / (passive.wall_s + active.wall_s)
+    report["commands_clamped"] = active.clamped_cycles
+    return ScenarioResult(report, runs)
 
 
 def print_table(report: dict) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import io
 import sys
 from pathlib import Path
@@ -34,7 +35,7 @@ from firmware_model.hinf import (
 from firmware_model.vehicle import DEFAULT_VEHICLE_PATH, corner_design, load_vehicle
 from savgs.cli import emit_json
 
-DEFAULT_CONFIG = "config/controller.yaml"
+DEFAULT_CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "controller.yaml")
 DEFAULT_OUT = "out/controller.json"
 DATA_SUBDIR = "synth"
 
@@ -60,12 +61,28 @@ def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> Path:
     return path
 
 
-def run(args: argparse.Namespace) -> int:
-    config_path = Path(args.config)
+@dataclasses.dataclass(frozen=True)
+class SynthesisResult:
+    artifact: ControllerArtifact
+    design: Any
+    cfg: HinfConfig
+    dcfg: DiscretisationConfig
+    corner: Any
+    disc: Any
+    figures: dict
+
+
+def controller_config_hash(config_path: str | Path, vehicle_path: str | Path, corner_name: str) -> str:
+    """The hash an artifact must carry to be current for these config files and this corner."""
+    return hashlib.sha256(f"{file_sha256(config_path, vehicle_path)}:{corner_name}".encode()).hexdigest()
+
+
+def synthesise_artifact(config_path: str | Path, vehicle_path: str | Path, corner_name: str) -> SynthesisResult:
+    """Synthesise, verify and discretise; nothing written."""
+    config_path, vehicle_path = Path(config_path), Path(vehicle_path)
     cfg = load_yaml(HinfConfig, config_path, "hinf")
     dcfg = load_yaml(DiscretisationConfig, config_path, "discretisation")
-    vehicle_path = Path(args.vehicle)
-    corner = corner_design(load_vehicle(vehicle_path), args.corner).linear_params()
+    corner = corner_design(load_vehicle(vehicle_path), corner_name).linear_params()
     try:
         design = synthesise(corner, cfg)
     except (RankConditionError, SynthesisError) as exc:
@@ -84,11 +101,17 @@ def run(args: argparse.Namespace) -> int:
     artifact = ControllerArtifact(
         discrete=disc.system, continuous=design.controller, rate_hz=dcfg.rate_hz,
         gamma_best=design.gamma_best, gamma=design.gamma_synthesis, gamma_checked_norm=design.checked_norm,
-        discrete_stable=disc.stable, config_sha256=file_sha256(config_path, vehicle_path),
+        discrete_stable=disc.stable, config_sha256=controller_config_hash(config_path, vehicle_path, corner_name),
         config_files=(str(config_path), str(vehicle_path)),
         input_names=CONTROLLER_INPUT_NAMES, output_names=("zlin_dot_cmd_m_s",),
         weights=dataclasses.asdict(cfg), corner=dataclasses.asdict(corner), figures=figures)
-    out = write_artifact(args.out, artifact)
+    return SynthesisResult(artifact, design, cfg, dcfg, corner, disc, figures)
+
+
+def run(args: argparse.Namespace) -> int:
+    res = synthesise_artifact(args.config, args.vehicle, args.corner)
+    design, cfg, dcfg, corner, disc, figures = res.design, res.cfg, res.dcfg, res.corner, res.disc, res.figures
+    out = write_artifact(args.out, res.artifact)
     data_dir = Path(args.data_dir) if args.data_dir else out.parent / DATA_SUBDIR
     svd, bode = svd_data(design, corner, cfg), bode_data(design, corner, cfg)
     _write_npz(data_dir / "svd.npz", svd)
