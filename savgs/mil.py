@@ -85,7 +85,8 @@ def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioIn
     n = n_steps_of(inputs)
     sub = round(1.0 / (controller.rate_hz * inputs.dt_s))
     if abs(sub * controller.rate_hz * inputs.dt_s - 1.0) > 1e-9:
-        raise ValueError(f"controller rate {controller.rate_hz} Hz is not a whole number of {inputs.dt_s} s plant steps")
+        raise ValueError(f"controller rate {controller.rate_hz} Hz is not a whole number of "
+                         f"{inputs.dt_s} s plant steps")
     out = np.zeros((n, plant.OUT_SIZE))
     now = np.zeros(plant.OUT_SIZE)
     h, hd, f = plant_arrays(inputs)
