@@ -31,3 +31,22 @@ def front(vehicle: VehicleParams) -> CornerDesign:
 @pytest.fixture(scope="session")
 def actuator_params() -> ActuatorParams:
     return load_actuator(CONFIG / "actuator.yaml")
+
+
+@pytest.fixture(scope="session")
+def artifact(tmp_path_factory):
+    """The controller synthesised from the project's own config (once per test session)."""
+    from firmware_model.artifact import load_artifact, write_artifact
+    from savgs.commands.synth import synthesise_artifact
+
+    art = synthesise_artifact(CONFIG / "controller.yaml", CONFIG / "vehicle.yaml", "rear").artifact
+    path = tmp_path_factory.mktemp("controller") / "controller.json"
+    write_artifact(path, art)
+    return load_artifact(path, art.config_sha256)
+
+
+@pytest.fixture(scope="session")
+def firmware_params():
+    from firmware_model.step import load_firmware_params
+
+    return load_firmware_params(CONFIG / "firmware.yaml")
