@@ -34,20 +34,18 @@ roads:
 scenarios:
   # theta_e_offset_deg: exogenous SL command theta_e - theta_min (paper §4.2.1: 120 deg for the
   # events, §4.2.2: 90 deg for the random roads). limits: actuator limit set (peak|continuous);
-  # power_max_w: electrical power limit of the actuator.
+  # (the limit set carries its power limit: config/actuator.yaml, 1.5 kW peak / 500 W continuous)
   bump:
     road: bump
     speed_km_h: 20.0
     theta_e_offset_deg: 120.0
     limits: peak
-    power_max_w: 1500.0
     duration_s: 6.0           # covers lead-in + bump + lead-out (33 m at 5.56 m/s = 5.94 s)
   load_transfer:
     road: flat
     speed_km_h: 100.0
     theta_e_offset_deg: 120.0
     limits: continuous
-    power_max_w: 500.0
     duration_s: 6.0
     load:
       # Paper §4.2.1: F = 2132 sin(2 pi 2.5 t) for t in [0, 0.4] s, one cycle, 50 % of the
@@ -66,7 +64,6 @@ scenarios:
     speed_km_h: 100.0
     theta_e_offset_deg: 90.0
     limits: continuous
-    power_max_w: 500.0
     duration_s: 60.0          # the full 10 km is 360 s (--duration 360)
   road_b:
     road: iso8608
@@ -75,7 +72,6 @@ scenarios:
     speed_km_h: 100.0
     theta_e_offset_deg: 90.0
     limits: continuous
-    power_max_w: 500.0
     duration_s: 60.0
   road_c:
     road: iso8608
@@ -84,5 +80,4 @@ scenarios:
     speed_km_h: 100.0
     theta_e_offset_deg: 90.0
     limits: continuous
-    power_max_w: 500.0
     duration_s: 60.0

@@ -86,7 +86,6 @@ class ScenarioSpec:
     speed_km_h: float = bounded(gt=0.0, unit="km/h")
     theta_e_offset_deg: float = bounded(ge=0.0, le=180.0, unit="deg")
     limits: LimitSet
-    power_max_w: float = bounded(gt=0.0, unit="W")
     duration_s: float = bounded(gt=0.0, unit="s")
     road_class: RoadClass | None = None
     seed: int | None = bounded(ge=0, default=None)
@@ -123,7 +122,7 @@ class ScenarioInputs:
 
     ``height_m`` / ``height_rate_m_s``: road under the tyre, UP positive. ``force_up_n``:
     external vertical force on the sprung mass, UP positive. ``theta_e_offset_deg``: exogenous
-    SL command θ_e − θ_min. ``limits``/``power_max_w``: actuator limit set and power limit.
+    SL command θ_e − θ_min. ``limits``: actuator limit set (it carries the power limit).
     """
 
     name: str
@@ -137,7 +136,6 @@ class ScenarioInputs:
     force_up_n: np.ndarray
     theta_e_offset_deg: float
     limits: str
-    power_max_w: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,4 +209,4 @@ def scenario_inputs(scenario: Scenario, dt_s: float, duration_s: float | None = 
         name=scenario.name, dt_s=dt_s, duration_s=float(time_s[-1]), speed_m_s=scenario.speed_m_s,
         seed=used_seed, time_s=time_s, height_m=samples.height_m,
         height_rate_m_s=samples.height_rate_m_s, force_up_n=force_up_n,
-        theta_e_offset_deg=spec.theta_e_offset_deg, limits=spec.limits, power_max_w=spec.power_max_w)
+        theta_e_offset_deg=spec.theta_e_offset_deg, limits=spec.limits)

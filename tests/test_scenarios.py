@@ -31,17 +31,16 @@ def _write(tmp_path: Path, mutate) -> Path:
 
 def test_the_five_paper_scenarios(scenarios):
     assert tuple(scenarios) == SCENARIO_NAMES
-    expected = {  # speed km/h, theta_e - theta_min deg, limit set, power W (paper §4.2)
-        "bump": (20.0, 120.0, "peak", 1500.0),
-        "load_transfer": (100.0, 120.0, "continuous", 500.0),
-        "road_a": (100.0, 90.0, "continuous", 500.0),
-        "road_b": (100.0, 90.0, "continuous", 500.0),
-        "road_c": (100.0, 90.0, "continuous", 500.0),
+    expected = {  # speed km/h, theta_e - theta_min deg, limit set (paper §4.2)
+        "bump": (20.0, 120.0, "peak"),
+        "load_transfer": (100.0, 120.0, "continuous"),
+        "road_a": (100.0, 90.0, "continuous"),
+        "road_b": (100.0, 90.0, "continuous"),
+        "road_c": (100.0, 90.0, "continuous"),
     }
-    for name, (speed, theta, limits, power) in expected.items():
+    for name, (speed, theta, limits) in expected.items():
         spec = scenarios[name].spec
-        assert (spec.speed_km_h, spec.theta_e_offset_deg, spec.limits, spec.power_max_w) == (
-            speed, theta, limits, power)
+        assert (spec.speed_km_h, spec.theta_e_offset_deg, spec.limits) == (speed, theta, limits)
     assert [scenarios[n].spec.road_class for n in ("road_a", "road_b", "road_c")] == ["A", "B", "C"]
     assert scenarios["bump"].speed_m_s == pytest.approx(20.0 / 3.6)
 
@@ -57,7 +56,7 @@ def test_bump_inputs(scenarios):
     assert not inp.force_up_n.any()
     raised = inp.time_s[inp.height_m > 0]
     assert raised[-1] - raised[0] == pytest.approx(2.0 / (20 / 3.6), abs=DT_S)  # 2 m at 20 km/h
-    assert (inp.theta_e_offset_deg, inp.limits, inp.power_max_w, inp.seed) == (120.0, "peak", 1500.0, None)
+    assert (inp.theta_e_offset_deg, inp.limits, inp.seed) == (120.0, "peak", None)
 
 
 def test_load_transfer_force_is_one_sine_cycle_after_settling(scenarios):
@@ -84,7 +83,7 @@ def test_random_roads_scale_with_class_and_start_at_rest(scenarios):
         inp = scenario_inputs(scenarios[name], DT_S, duration_s=20.0)
         assert inp.height_m[0] == 0.0 and inp.height_rate_m_s[0] == 0.0  # fade-in
         assert not inp.force_up_n.any()
-        assert (inp.theta_e_offset_deg, inp.limits, inp.power_max_w) == (90.0, "continuous", 500.0)
+        assert (inp.theta_e_offset_deg, inp.limits) == (90.0, "continuous")
         rms[name] = np.std(inp.height_m)
     # each class up quadruples G_d, doubles the RMS (over a 556 m prefix: +-35 %)
     assert 1.3 < rms["road_b"] / rms["road_a"] < 2.7
