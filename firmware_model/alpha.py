@@ -52,8 +52,8 @@ def alpha_zeros_deg(corner: CornerDesign) -> list[float]:
 def alpha_band(corner: CornerDesign, travel_m: float, offset_deg: float) -> tuple[float, float]:
     """Relative change of α at ±travel_m against the nominal wheel position (Fig. 9 band)."""
     nominal = alpha_at_offset(corner, 0.0, offset_deg)
-    return (alpha_at_offset(corner, -travel_m, offset_deg) / nominal - 1.0,
-            alpha_at_offset(corner, travel_m, offset_deg) / nominal - 1.0)
+    return (float(alpha_at_offset(corner, -travel_m, offset_deg) / nominal - 1.0),
+            float(alpha_at_offset(corner, travel_m, offset_deg) / nominal - 1.0))
 
 
 @dataclass(frozen=True)

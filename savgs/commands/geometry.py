@@ -30,17 +30,17 @@ def geometry_report(vehicle_path: str, corner_name: str) -> dict:
     f_body, f_hop = modal_frequencies_hz(lin)
     return {
         "corner": corner_name,
-        "R_SD": corner.r_sd,
-        "dR_dzH": corner.dr_dzh_per_m,
+        "R_SD": float(corner.r_sd),
+        "dR_dzH": float(corner.dr_dzh_per_m),
         "alpha_peak_m_per_rad": float(alphas[i_peak]),
         "alpha_peak_deg": float(offsets[i_peak]),
         "alpha_zero_deg": alpha_mod.alpha_zeros_deg(corner),
         "alpha_band_rel": [band_lo, band_hi],
-        "k_eq": lin.k_eq_n_m,
-        "c_eq": lin.c_eq_n_s_m,
+        "k_eq": float(lin.k_eq_n_m),
+        "c_eq": float(lin.c_eq_n_s_m),
         "f_sprung_hz": f_body,
         "f_wheelhop_hz": f_hop,
-        "sd_preload_n": corner.sd_preload_n,
+        "sd_preload_n": float(corner.sd_preload_n),
         "theta_sl_min_deg": float(np.degrees(corner.theta_sl_min0_rad)),
     }
 
