@@ -21,6 +21,11 @@ COMMANDS = (
     "savgs.commands.busload",
     "savgs.commands.demo",
     "savgs.commands.synth",
+    "savgs.commands.sim",
+    "savgs.commands.linearise",
+    "savgs.commands.tables",
+    "savgs.commands.sweep",
+    "savgs.commands.daemon",
 )
 
 

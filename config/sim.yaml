@@ -1,0 +1,38 @@
+# Simulator bridge (sim_bridge/node.py, `savgs sim`): the rest of the vehicle as a bus node
+# (DESIGN.md §1, §5, §6; issue 4 item 3). Sensor rates, phases and models are in sensors.yaml,
+# the frames and cycle times in the DBC, the bus in bus.yaml.
+
+# RK4 step of the plant, s. DESIGN §3: random roads at 100 km/h carry content to ~280 Hz, so
+# <= 0.25 ms (4 kHz); the loader refuses a longer step.
+plant_step_s: 2.5e-4
+
+corner: rear                  # the paper's main case (DESIGN §3)
+
+# Relative to this file.
+files:
+  vehicle: vehicle.yaml
+  actuator: actuator.yaml
+  sensors: sensors.yaml
+  scenarios: scenarios.yaml
+  dbc: ../dbc/savgs.dbc
+
+# The SL drive's command side.
+drive:
+  # No valid SAVGS_CMD for this long (from the last valid frame's bus timestamp) -> zero speed,
+  # the SAVGS fail-safe (the SL holds its angle). 20 command periods of 1 ms: rides out the
+  # 10-15 ms stalls of these VMs (DESIGN §6) without reacting to single lost frames.
+  watchdog_timeout_s: 0.02
+  # E2E profile 2 receiver: accept an alive-counter step of 1..N (N-1 lost frames in between);
+  # a repeated counter is stale, a larger jump is a wrong sequence (rejected, re-synchronised).
+  max_delta_counter: 3
+  # Modes (DBC SAVGS_CMD.Mode value table) in which the drive follows SlSpeedCmd_radps; in the
+  # others it holds its angle (zero speed): the DBC's "holds its angle unless ACTIVE or DEGRADED".
+  follow_modes: [ACTIVE, DEGRADED]
+
+# Wall-clock pacing of `savgs sim` (HIL).
+realtime:
+  # prctl(PR_SET_TIMERSLACK): time.sleep p99 1.5 ms with the default 50 us slack, 252 us with
+  # 1 ns on these VMs (DESIGN §6). 0 leaves the default.
+  timer_slack_ns: 1
+  # gc.freeze() after setup: the collector then never walks the plant's and codec's objects.
+  gc_freeze: true

@@ -1,0 +1,760 @@
+"""The simulator bridge as a bus node: the rest of the vehicle, playing every sensor node and
+the SL drive on the CAN bus (DESIGN.md §1, §2, §5, §6; issue 4 item 3).
+
+One job: couple the nonlinear plant (``sim_bridge.plant``, RK4 at ``plant_step_s`` ≤ 0.25 ms,
+DESIGN §3) to the wire contract (``dbc/savgs.dbc``): command frames in, sensor frames out.
+
+``SimNode`` is the pure, clock-free core (time only from its arguments, virtual seconds from
+the run start; plant step k starts at t_k = k dt):
+
+* ``advance(until_s, received)`` integrates every step whose start t_k < until_s, so afterwards
+  the state sits at the first grid point ≥ until_s. That is causal: a command that arrives
+  after until_s has a timestamp > until_s and acts from a later step anyway.
+* Commands: a received ``SAVGS_CMD`` frame is used only if it decodes cleanly (E2E profile 2
+  CRC, DLC, range — ``dbc.codec``) and passes the alive-counter check; it acts from the first
+  plant step at or after its bus timestamp (``msg.timestamp``), k = ceil(t_c / dt), so the
+  actuator sees the latency the command really had; a frame that comes in after that step was
+  integrated acts from the next step and is counted ``late``. The command is held (ZOH) until
+  the next one. The drive follows ``SlSpeedCmd_radps`` in the modes of ``drive.follow_modes``
+  (ACTIVE, DEGRADED: the DBC's "the drive holds its angle unless ACTIVE or DEGRADED") and holds
+  (zero speed) otherwise. ``SlAngleCmd_rad`` is not used: the drive is speed-commanded.
+* Counter check (AUTOSAR E2E profile 2 receiver): the first frame, and the first after a
+  watchdog trip, is accepted; after that Δ = (c − c_ref) mod 16 must be 1..max_delta_counter;
+  Δ = 0 (repeated) is rejected; Δ > max (wrong sequence) is rejected and re-synchronises, so
+  the next consecutive frame is accepted.
+* Drive watchdog: no valid command for ``watchdog_timeout_s`` (from the last valid frame's
+  timestamp) → zero speed, the SAVGS fail-safe (paper §1: the SL holds its angle). Until the
+  first valid command the drive holds too. ``DriveEnabled`` reports "following commands":
+  1 while a valid command is within the timeout.
+* Sensor frames: each node sends at its own rate and phase (``config/sensors.yaml``; the DBC's
+  ``GenMsgCycleTime`` must agree). A sample instant s uses the plant output of the step whose
+  start is the latest ≤ s, OUT[floor(s/dt)] (with a 4 kHz plant, 1 kHz sensors and zero phase
+  they coincide); when s is the grid point the state has just reached, the output is evaluated
+  there (``plant.outputs_now``), bit-identical to what the next step will record. Values go
+  through the sensor models (noise, 200 Hz filter, saturation/wrap, quantisation) and the
+  codec (E2E counter per frame); ``msg.timestamp`` = the sample instant (virtual time).
+  Signals (DBC frame, z DOWN): ``SprungAccZ_mps2`` = OUT_ZS_ACC (kinematic, i.e. gravity
+  compensated); ``UnsprungAccZ_mps2`` = OUT_ZU_ACC; ``SuspDeflection_m`` = OUT_TRAVEL (wheel
+  travel z_H from the nominal ride height, extension positive); ``SlAngle_rad`` = encoder of
+  (θ_SL − θ_SL^(min)) mod 2π; ``SlSpeed_radps`` = the drive's speed feedback, the true SL speed
+  (what its own speed loop uses) saturated to the DBC range and quantised by the codec (the
+  sensor models have no rad/s unit); status bits: ``TorqueLimited``/``PowerLimited``/
+  ``SpeedLimited`` = OUT_LIMITED split by the bound of the drive's torque window that clamps
+  (torque limit, power limit, back-EMF at speed); ``OverTemp``/``DriveFault`` = 0 (no thermal
+  or fault model).
+* Ground truth: OUT per plant step, the followed command per step, and the applied commands
+  (``sim_bridge.groundtruth``).
+
+``run_realtime`` paces a node to the wall clock for HIL (absolute deadlines on
+``time.monotonic``; when late it integrates several steps to catch up — the plant keeps real
+time, never runs ahead of it by more than the step in progress), stamps sent frames with the
+real send time (``time.time()``, the timebase of socketcan and udp_multicast receive
+timestamps) and maps received timestamps back to virtual time. ``open_bus`` builds the
+python-can bus from ``config/bus.yaml`` (the daemon has its own; they meet only on the bus).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import dataclasses
+import errno
+import gc
+import json
+import logging
+import math
+import signal
+import threading
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any, Literal
+
+import can
+import numpy as np
+
+from dbc.codec import Codec, load_codec
+from firmware_model.atomic import write_text
+from firmware_model.config import ConfigError, bounded, load_yaml
+from firmware_model.vehicle import CornerDesign, corner_design, load_vehicle
+from sim_bridge import actuator as act
+from sim_bridge import plant
+from sim_bridge.groundtruth import GroundTruth, energy_residual_rel, limit_figures, run_metrics
+from sim_bridge.scenarios import ScenarioInputs, load_scenario, scenario_inputs
+from sim_bridge.sensors import Sensor, SensorParams, SensorsConfig, load_sensors, make_sensors
+
+log = logging.getLogger(__name__)
+
+MAX_PLANT_STEP_S = 2.5e-4  # DESIGN §3: random roads at 100 km/h carry content to ~280 Hz
+GRID_TOL_STEPS = 1e-6  # float slack, in plant steps, when an instant is mapped onto the step grid
+PERIOD_RTOL = 1e-9  # a sensor period and the DBC cycle time must agree to this
+LIMIT_RTOL = 1e-9  # float round-off of a torque clamped at a bound of the drive's window
+TWO_PI = 2.0 * math.pi
+NOT_MODELLED = 0  # status bits of effects the drive model does not have
+US_PER_S = 1e6
+PERCENT = 100.0
+PERCENTILES = {"p50": 50.0, "p99": 99.0, "p999": 99.9}
+CLOCK_OFFSET_SAMPLES = 5  # reads of (monotonic, time, monotonic) to pin the clock offset
+PR_SET_TIMERSLACK = 29  # prctl(2) option (linux/prctl.h)
+
+DEFAULT_SIM_CONFIG = Path(__file__).resolve().parent.parent / "config" / "sim.yaml"
+DEFAULT_BUS_CONFIG = Path(__file__).resolve().parent.parent / "config" / "bus.yaml"
+GROUND_TRUTH_FILE = "groundtruth.npz"
+METRICS_FILE = "metrics.json"
+
+# The wire contract's names (dbc/savgs.dbc).
+CMD_FRAME = "SAVGS_CMD"
+BODY_FRAME = "BODY_ACC"
+WHEEL_FRAME = "WHEEL_NODE"
+DRIVE_FRAME = "ACT_DRIVE"
+SIG_MODE = "Mode"
+SIG_SPEED_CMD = "SlSpeedCmd_radps"
+SIG_SPRUNG_ACC = "SprungAccZ_mps2"
+SIG_UNSPRUNG_ACC = "UnsprungAccZ_mps2"
+SIG_DEFLECTION = "SuspDeflection_m"
+SIG_SL_ANGLE = "SlAngle_rad"
+SIG_SL_SPEED = "SlSpeed_radps"
+SIG_ENABLED = "DriveEnabled"
+SIG_TORQUE_LIM = "TorqueLimited"
+SIG_POWER_LIM = "PowerLimited"
+SIG_SPEED_LIM = "SpeedLimited"
+SIG_OVERTEMP = "OverTemp"
+SIG_FAULT = "DriveFault"
+COUNTER_MODULO = 16  # E2E profile 2 alive counter 0..15
+# Which sensor model (config/sensors.yaml) feeds which signal of which frame.
+FRAME_SENSORS: Mapping[str, Mapping[str, str]] = {
+    BODY_FRAME: {SIG_SPRUNG_ACC: "sprung_accel"},
+    WHEEL_FRAME: {SIG_UNSPRUNG_ACC: "unsprung_accel", SIG_DEFLECTION: "lvdt"},
+    DRIVE_FRAME: {SIG_SL_ANGLE: "encoder"},
+}
+REJECT_REASONS = ("error", "crc", "range", "counter_repeated", "counter_sequence")
+
+
+# ----------------------------------------------------------------------------- configuration
+
+@dataclasses.dataclass(frozen=True)
+class DriveCommandParams:
+    """The drive's command interface: watchdog, E2E counter tolerance, modes it follows."""
+
+    watchdog_timeout_s: float = bounded(gt=0.0, unit="s")
+    max_delta_counter: int = bounded(ge=1, lt=COUNTER_MODULO)
+    follow_modes: tuple[str, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class RealtimeParams:
+    """Wall-clock pacing of ``run_realtime`` (DESIGN §6)."""
+
+    timer_slack_ns: int = bounded(ge=0, unit="ns")  # 0 = leave the kernel default
+    gc_freeze: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class SimFiles:
+    """Configuration the node is built from; relative paths are relative to sim.yaml."""
+
+    vehicle: str
+    actuator: str
+    sensors: str
+    scenarios: str
+    dbc: str
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    plant_step_s: float = bounded(gt=0.0, le=MAX_PLANT_STEP_S, unit="s")
+    corner: str
+    files: SimFiles
+    drive: DriveCommandParams
+    realtime: RealtimeParams
+
+
+def load_sim_config(path: str | Path = DEFAULT_SIM_CONFIG) -> SimConfig:
+    """Read ``config/sim.yaml``; file paths come back resolved against its directory."""
+    cfg = load_yaml(SimConfig, path)
+    base = Path(path).resolve().parent
+    files = SimFiles(**{f.name: str(base / getattr(cfg.files, f.name)) for f in dataclasses.fields(SimFiles)})
+    return dataclasses.replace(cfg, files=files)
+
+
+# ----------------------------------------------------------------------------- the bus
+
+BusInterface = Literal["socketcan", "udp_multicast", "virtual"]
+BUS_INTERFACES: tuple[str, ...] = ("socketcan", "udp_multicast", "virtual")
+
+
+@dataclasses.dataclass(frozen=True)
+class SocketcanOptions:
+    channel: str
+    receive_own_messages: bool
+    local_loopback: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class UdpMulticastOptions:
+    channel: str
+    port: int = bounded(gt=0, lt=1 << 16)
+    hop_limit: int = bounded(ge=1)
+    receive_own_messages: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class VirtualOptions:
+    channel: str
+    receive_own_messages: bool
+    preserve_timestamps: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class BusConfig:
+    """``config/bus.yaml`` (DESIGN §5)."""
+
+    bitrate: int = bounded(gt=0, unit="bit/s")
+    interface: BusInterface
+    fd: bool
+    vcan_txqueuelen: int = bounded(ge=1)
+    socketcan: SocketcanOptions
+    udp_multicast: UdpMulticastOptions
+    virtual: VirtualOptions
+
+    def options(self, interface: str | None = None) -> dict[str, Any]:
+        """Keyword arguments of ``can.Bus`` for ``interface`` (default: the configured one)."""
+        name = self.interface if interface is None else interface
+        if name not in BUS_INTERFACES:
+            raise BusError(f"unknown bus interface {name!r} (known: {', '.join(BUS_INTERFACES)})")
+        return {"interface": name, "fd": self.fd, **dataclasses.asdict(getattr(self, name))}
+
+
+class BusError(RuntimeError):
+    """The bus cannot be opened as configured; one line naming interface and channel."""
+
+
+def load_bus_config(path: str | Path = DEFAULT_BUS_CONFIG) -> BusConfig:
+    return load_yaml(BusConfig, path)
+
+
+def open_bus(config: BusConfig, interface: str | None = None) -> can.BusABC:
+    """A python-can bus built from ``config/bus.yaml`` (``interface`` overrides the file's)."""
+    options = config.options(interface)
+    where = f"{options['interface']} bus on {options['channel']}"
+    try:
+        return can.Bus(**options)
+    except OSError as exc:
+        if exc.errno == errno.EAFNOSUPPORT:
+            raise BusError(f"cannot open {where}: this kernel has no SocketCAN (AF_CAN: {exc.strerror}); run "
+                           "inside ../shared/tools/uml-vcan or use udp_multicast in a lo-only namespace "
+                           "(DESIGN.md §7)") from None
+        if exc.errno == errno.ENODEV:
+            raise BusError(f"cannot open {where}: no such network interface (create it: ip link add dev "
+                           f"{options['channel']} type vcan && ip link set {options['channel']} up)") from None
+        raise BusError(f"cannot open {where}: {exc}") from None
+    except (can.CanError, ImportError, ValueError, TypeError, NotImplementedError) as exc:
+        raise BusError(f"cannot open {where}: {exc}") from None
+
+
+# ----------------------------------------------------------------------------- the node
+
+@dataclasses.dataclass
+class _Schedule:
+    """One sensor node's frame: its sensors, sample grid and E2E counter."""
+
+    frame: str
+    sensors: tuple[tuple[str, Sensor], ...]  # (signal, sensor) pairs sampled together
+    phase_s: float
+    period_s: float
+    index: int = 0
+    counter: int = 0
+    sent: int = 0
+    next_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.next_s = self.phase_s
+
+    def step_on(self) -> None:
+        """After a frame: next sample instant (by multiplication, no drift) and counter."""
+        self.index += 1
+        self.sent += 1
+        self.counter = (self.counter + 1) % COUNTER_MODULO
+        self.next_s = self.phase_s + self.index * self.period_s
+
+
+@dataclasses.dataclass
+class _Pending:
+    step: int
+    time_s: float
+    counter: int
+    mode: int
+    speed_rad_s: float
+
+
+class SimNode:
+    """Plant + drive + sensor nodes behind the bus; see the module docstring for the rules.
+
+    ``inputs``: the scenario's exogenous inputs at the plant's half steps (its ``dt_s`` is the
+    plant step, ≤ 0.25 ms; the run ends with them). ``sensors``: the sensor node models;
+    ``codec``: the wire contract; ``drive``: the drive's command interface. ``limit_set`` and
+    ``theta_e_offset_deg`` (the exogenous SL angle θ_e − θ_SL^(min): the run starts in static
+    equilibrium there) default to the scenario's. ``sensor_seed`` re-seeds every sensor's noise.
+    """
+
+    def __init__(self, corner: CornerDesign, actuator: act.ActuatorParams, inputs: ScenarioInputs,
+                 sensors: SensorsConfig, codec: Codec, drive: DriveCommandParams, *,
+                 limit_set: str | None = None, theta_e_offset_deg: float | None = None,
+                 sensor_seed: int | None = None) -> None:
+        if not 0.0 < inputs.dt_s <= MAX_PLANT_STEP_S:
+            raise ValueError(f"plant step {inputs.dt_s} s: must be in (0, {MAX_PLANT_STEP_S}] s (DESIGN §3)")
+        self.corner = corner
+        self.inputs = inputs
+        self.codec = codec
+        self.drive = drive
+        self.dt_s = inputs.dt_s
+        self.limit_set = inputs.limits if limit_set is None else limit_set
+        self.theta_e_offset_deg = inputs.theta_e_offset_deg if theta_e_offset_deg is None else theta_e_offset_deg
+        self.setup = plant.plant_setup(corner, actuator, self.limit_set, locked=False)
+        self._h = np.ascontiguousarray(inputs.height_m, dtype=float)
+        self._hd = np.ascontiguousarray(inputs.height_rate_m_s, dtype=float)
+        self._f = np.ascontiguousarray(-inputs.force_up_n, dtype=float)  # the plant wants force DOWN
+        self.n_steps = (inputs.time_s.size - 1) // 2
+        self._x = plant.equilibrium_state(self.setup, corner.theta_sl_from_offset(self.theta_e_offset_deg))
+        self.x_start = self._x.copy()
+        self._out = np.zeros((self.n_steps, plant.OUT_SIZE))
+        self._omega = np.zeros(self.n_steps)
+        self._live = np.zeros(self.n_steps, dtype=bool)
+        self._k = 0
+        self._until_s = 0.0
+        self._peek = np.zeros(plant.OUT_SIZE)
+        self._peek_k = -1
+        # Drive command side.
+        self._follow = _mode_codes(codec, drive.follow_modes)
+        self._pending: list[_Pending] = []
+        self._omega_cmd = 0.0
+        self._live_now = False
+        self._watchdog_step = 0
+        self._counter_ref: int | None = None
+        self._cmd_log: list[tuple[int, float, int, int, float, float]] = []
+        self._trips: list[int] = []
+        self.rejected = dict.fromkeys(REJECT_REASONS, 0)
+        self.ignored_frames = 0
+        self.late_commands = 0
+        self.received_commands = 0
+        # Sensor side.
+        models = make_sensors(sensors, sensor_seed)
+        self._schedules = [_schedule(codec, frame, signals, models, sensors)
+                           for frame, signals in FRAME_SENSORS.items()]
+        self._schedules.sort(key=lambda s: codec.frame(s.frame).frame_id)  # same-instant frames in ID order
+        self._speed_range = codec.frame(DRIVE_FRAME).ranges[SIG_SL_SPEED]
+        self._warm_up()
+
+    # -- public state ----------------------------------------------------------------------
+
+    @property
+    def step_index(self) -> int:
+        """Number of plant steps integrated; the state is at ``step_index * dt_s``."""
+        return self._k
+
+    @property
+    def until_s(self) -> float:
+        """Virtual time the node has been advanced to."""
+        return self._until_s
+
+    @property
+    def end_time_s(self) -> float:
+        """End of the scenario inputs: no step starts at or after it."""
+        return self.n_steps * self.dt_s
+
+    @property
+    def frames_sent(self) -> dict[str, int]:
+        return {s.frame: s.sent for s in self._schedules}
+
+    def next_frame_time_s(self) -> float | None:
+        """Earliest sample instant not yet sent, or None when no frame is left in the run."""
+        times = [s.next_s for s in self._schedules if self._row_of(s.next_s) < self.n_steps]
+        return min(times) if times else None
+
+    # -- the core --------------------------------------------------------------------------
+
+    def advance(self, until_s: float, received: Sequence[can.Message] = ()) -> list[can.Message]:
+        """Take the frames received so far (timestamps in virtual time), integrate every step
+        that starts before ``until_s`` and return the sensor frames of the instants ≤ until_s."""
+        if until_s < self._until_s - GRID_TOL_STEPS * self.dt_s:
+            raise ValueError(f"advance: until_s {until_s} is before the node's time {self._until_s}")
+        self._until_s = max(self._until_s, until_s)
+        self._receive(received)
+        k_end = min(self.n_steps, math.ceil(until_s / self.dt_s - GRID_TOL_STEPS))
+        self._integrate_to(k_end)
+        return self._emit(until_s)
+
+    def ground_truth(self) -> GroundTruth:
+        """The run so far (steps 0 .. step_index − 1)."""
+        k = self._k
+        log_rows = np.array(self._cmd_log, dtype=float).reshape(-1, 6)
+        return GroundTruth(
+            scenario=self.inputs.name, dt_s=self.dt_s, static_tyre_load_n=self.corner.static_tyre_load_n,
+            out=self._out[:k].copy(), omega_cmd_rad_s=self._omega[:k].copy(), command_live=self._live[:k].copy(),
+            cmd_step=log_rows[:, 0].astype(np.int64), cmd_time_s=log_rows[:, 1],
+            cmd_counter=log_rows[:, 2].astype(np.int64), cmd_mode=log_rows[:, 3].astype(np.int64),
+            cmd_speed_rad_s=log_rows[:, 4], cmd_applied_rad_s=log_rows[:, 5],
+            watchdog_trip_step=np.array(self._trips, dtype=np.int64), x_start=self.x_start.copy(),
+            x_end=self._x.copy())
+
+    def metrics(self) -> dict[str, Any]:
+        """Per-run figures (DESIGN §8 keys) from the ground truth so far, plus the node's counts."""
+        if self._k == 0:
+            raise ValueError("metrics: no plant step integrated yet")
+        out = self._out[:self._k]
+        residual_j, flow_j = plant.energy_residual(self.setup, self.x_start, self._x)
+        return {
+            "scenario": self.inputs.name,
+            "duration_s": self._k * self.dt_s,
+            "plant_step_s": self.dt_s,
+            "theta_e_offset_deg": self.theta_e_offset_deg,
+            "limits": self.limit_set,
+            **run_metrics(out, self.corner.static_tyre_load_n),
+            "energy_residual_rel": energy_residual_rel(self.setup, self.x_start, self._x),
+            "energy_residual_j": residual_j,
+            "energy_flow_j": flow_j,
+            "actuator": limit_figures(out, self.setup.dv),
+            "frames_sent": self.frames_sent,
+            "commands": {"received": self.received_commands, "applied": len(self._cmd_log),
+                         "late": self.late_commands, "rejected": dict(self.rejected),
+                         "ignored_frames": self.ignored_frames, "watchdog_trips": len(self._trips)},
+        }
+
+    # -- commands --------------------------------------------------------------------------
+
+    def _receive(self, received: Iterable[can.Message]) -> None:
+        batch: list[_Pending] = []
+        for msg in received:
+            decoded = self.codec.decode(msg)
+            if decoded.name != CMD_FRAME:
+                self.ignored_frames += 1
+                continue
+            self.received_commands += 1
+            if not decoded.usable:
+                reason = "error" if decoded.error else ("crc" if not decoded.crc_ok else "range")
+                self.rejected[reason] += 1
+                continue
+            t_c = float(msg.timestamp)
+            step = math.ceil(t_c / self.dt_s - GRID_TOL_STEPS)
+            sig = decoded.signals
+            batch.append(_Pending(step, t_c, int(decoded.counter), int(sig[SIG_MODE]), float(sig[SIG_SPEED_CMD])))
+        if batch:
+            self._pending.extend(batch)
+            self._pending.sort(key=lambda p: (p.step, p.time_s))  # stable: arrival order among equals
+
+    def _counter_ok(self, counter: int) -> bool:
+        ref = self._counter_ref
+        if ref is None:
+            self._counter_ref = counter
+            return True
+        delta = (counter - ref) % COUNTER_MODULO
+        if delta == 0:
+            self.rejected["counter_repeated"] += 1
+            return False
+        self._counter_ref = counter
+        if delta > self.drive.max_delta_counter:
+            self.rejected["counter_sequence"] += 1
+            return False
+        return True
+
+    def _prepare_step(self, k: int) -> None:
+        """Apply the commands due at step k, then the watchdog."""
+        while self._pending and self._pending[0].step <= k:
+            cmd = self._pending.pop(0)
+            if cmd.step < k:
+                self.late_commands += 1
+            if not self._counter_ok(cmd.counter):
+                continue
+            self._omega_cmd = cmd.speed_rad_s if cmd.mode in self._follow else 0.0
+            self._live_now = True
+            self._watchdog_step = math.ceil((cmd.time_s + self.drive.watchdog_timeout_s) / self.dt_s
+                                            - GRID_TOL_STEPS)
+            self._cmd_log.append((k, cmd.time_s, cmd.counter, cmd.mode, cmd.speed_rad_s, self._omega_cmd))
+        if self._live_now and k >= self._watchdog_step:
+            self._omega_cmd = 0.0
+            self._live_now = False
+            self._counter_ref = None
+            self._trips.append(k)
+
+    def _integrate_to(self, k_end: int) -> None:
+        setup = self.setup
+        while self._k < k_end:
+            k = self._k
+            self._prepare_step(k)
+            nxt = k_end
+            if self._pending:
+                nxt = min(nxt, max(self._pending[0].step, k + 1))
+            if self._live_now:
+                nxt = min(nxt, max(self._watchdog_step, k + 1))
+            plant.rk4_run(self._x, k, nxt - k, self.dt_s, self._h, self._hd, self._f, self._omega_cmd,
+                          setup.pv, setup.lk, setup.dv, self._out)
+            self._omega[k:nxt] = self._omega_cmd
+            self._live[k:nxt] = self._live_now
+            self._k = nxt
+
+    # -- sensor frames ---------------------------------------------------------------------
+
+    def _row_of(self, instant_s: float) -> int:
+        return math.floor(instant_s / self.dt_s + GRID_TOL_STEPS)
+
+    def _row(self, k: int) -> tuple[np.ndarray, bool]:
+        """Outputs at step k and whether a valid command is live there."""
+        if k < self._k:
+            return self._out[k], bool(self._live[k])
+        # k == self._k: the grid point the state has just reached.
+        if self._peek_k != k:
+            self._prepare_step(k)
+            plant.outputs_now(self._x, self._h[2 * k], self._hd[2 * k], self._f[2 * k], self.setup.pv,
+                              self.setup.lk, self.setup.dv, self._peek)
+            self._peek_k = k
+        return self._peek, self._live_now
+
+    def _emit(self, until_s: float) -> list[can.Message]:
+        frames: list[can.Message] = []
+        limit_s = until_s + GRID_TOL_STEPS * self.dt_s
+        while True:
+            best, t = None, limit_s
+            for s in self._schedules:
+                ts = s.next_s
+                if ts <= t and (best is None or ts < t) and self._row_of(ts) < self.n_steps:
+                    best, t = s, ts
+            if best is None:
+                return frames
+            row, live = self._row(self._row_of(t))
+            signals = {sig: sensor.sample(self._true_value(sig, row)) for sig, sensor in best.sensors}
+            if best.frame == DRIVE_FRAME:
+                signals.update(self._drive_status(row, live))
+            frames.append(self.codec.encode(best.frame, signals, best.counter, t))
+            best.step_on()
+
+    def _true_value(self, signal_name: str, row: np.ndarray) -> float:
+        if signal_name == SIG_SPRUNG_ACC:
+            return float(row[plant.OUT_ZS_ACC])
+        if signal_name == SIG_UNSPRUNG_ACC:
+            return float(row[plant.OUT_ZU_ACC])
+        if signal_name == SIG_DEFLECTION:
+            return float(row[plant.OUT_TRAVEL])
+        return (float(row[plant.OUT_TH_SL]) - self.corner.theta_sl_min0_rad) % TWO_PI  # SIG_SL_ANGLE
+
+    def _drive_status(self, row: np.ndarray, live: bool) -> dict[str, float]:
+        lo, hi = self._speed_range
+        torque_lim, power_lim, speed_lim = self._limit_flags(float(row[plant.OUT_TORQUE]),
+                                                             float(row[plant.OUT_W_SL]),
+                                                             row[plant.OUT_LIMITED] > 0.0)
+        return {SIG_SL_SPEED: min(max(float(row[plant.OUT_W_SL]), lo), hi), SIG_ENABLED: int(live),
+                SIG_TORQUE_LIM: torque_lim, SIG_POWER_LIM: power_lim, SIG_SPEED_LIM: speed_lim,
+                SIG_OVERTEMP: NOT_MODELLED, SIG_FAULT: NOT_MODELLED}
+
+    def _limit_flags(self, torque_n_m: float, omega_rad_s: float, limited: bool) -> tuple[int, int, int]:
+        """Which bound of ``actuator.torque_window`` clamps: torque, power, or back-EMF (speed)."""
+        if not limited:
+            return 0, 0, 0
+        dv = self.setup.dv
+        t_max = dv[act.DV_TORQUE_MAX]
+        if abs(abs(torque_n_m) - t_max) <= LIMIT_RTOL * t_max:
+            return 1, 0, 0
+        p_max = dv[act.DV_POWER_MAX]
+        power = torque_n_m * omega_rad_s + dv[act.DV_R_OUT] * torque_n_m * torque_n_m
+        if abs(power - p_max) <= LIMIT_RTOL * p_max:
+            return 0, 1, 0
+        return 0, 0, 1
+
+    def _warm_up(self) -> None:
+        """Compile the plant and its energy balance before any pacing starts (numba JIT, ~2 s
+        the first time in a process)."""
+        scratch = np.zeros((1, plant.OUT_SIZE))
+        s = self.setup
+        plant.rk4_run(self._x.copy(), 0, 1, self.dt_s, self._h, self._hd, self._f, 0.0, s.pv, s.lk, s.dv, scratch)
+        plant.outputs_now(self._x, self._h[0], self._hd[0], self._f[0], s.pv, s.lk, s.dv, scratch[0])
+        plant.energy_residual(s, self._x, self._x)
+
+
+def _mode_codes(codec: Codec, names: Sequence[str]) -> frozenset[int]:
+    choices = {v: k for k, v in codec.choices(CMD_FRAME, SIG_MODE).items()}
+    unknown = [n for n in names if n not in choices]
+    if unknown:
+        raise ConfigError("sim", "drive.follow_modes", f"unknown mode {unknown[0]!r} (DBC {CMD_FRAME}.{SIG_MODE}: "
+                          f"{', '.join(choices)})")
+    return frozenset(choices[n] for n in names)
+
+
+def _schedule(codec: Codec, frame: str, signals: Mapping[str, str], models: Mapping[str, Sensor],
+              config: SensorsConfig) -> _Schedule:
+    """A frame's sample grid, after checking the sensors against the DBC (one node, one grid,
+    the DBC's cycle time and the sensor's wire grid)."""
+    spec = codec.frame(frame)
+    message = codec.database.get_message_by_name(frame)
+    first: SensorParams | None = None
+    for sig, name in signals.items():
+        p: SensorParams = getattr(config, name)
+        dbc_sig = message.get_signal_by_name(sig)
+        lo, hi = spec.ranges[sig]
+        if p.wire_scale != dbc_sig.scale or p.range_min < lo or p.range_max > hi:
+            raise ConfigError("sensors", name, f"wire grid {p.wire_scale} [{p.range_min}, {p.range_max}] does not "
+                              f"fit DBC {frame}.{sig} ({dbc_sig.scale} [{lo}, {hi}])")
+        if first is None:
+            first = p
+        elif (p.sample_rate_hz, p.phase_offset_s) != (first.sample_rate_hz, first.phase_offset_s):
+            raise ConfigError("sensors", f"{name}.sample_rate_hz", f"one frame ({frame}) needs one sample grid: "
+                              "rate and phase_offset_s must equal those of the frame's other sensor")
+    assert first is not None
+    if spec.cycle_time_s is None or abs(spec.cycle_time_s - first.period_s) > PERIOD_RTOL * first.period_s:
+        raise ConfigError("sensors", f"{signals[next(iter(signals))]}.sample_rate_hz",
+                          f"period {first.period_s} s differs from DBC {frame} GenMsgCycleTime {spec.cycle_time_s} s")
+    return _Schedule(frame, tuple((sig, models[name]) for sig, name in signals.items()),
+                     first.phase_offset_s, first.period_s)
+
+
+def node_from_config(config: SimConfig, scenario: str, duration_s: float | None = None, *,
+                     road_seed: int | None = None, sensor_seed: int | None = None,
+                     codec: Codec | None = None) -> SimNode:
+    """Build a node from ``config/sim.yaml`` and the files it names (ConfigError / DbcError /
+    ValueError on bad input)."""
+    files = config.files
+    corner = corner_design(load_vehicle(files.vehicle), config.corner)
+    actuator = act.load_actuator(files.actuator)
+    sensors = load_sensors(files.sensors)
+    inputs = scenario_inputs(load_scenario(files.scenarios, scenario), config.plant_step_s, duration_s, road_seed)
+    return SimNode(corner, actuator, inputs, sensors, codec or load_codec(files.dbc), config.drive,
+                   sensor_seed=sensor_seed)
+
+
+# ----------------------------------------------------------------------------- real time
+
+def _percentiles_us(values_s: Sequence[float]) -> dict[str, float | None]:
+    if not values_s:
+        return {**dict.fromkeys(PERCENTILES), "max": None}
+    arr = np.asarray(values_s) * US_PER_S
+    return {**{k: float(np.percentile(arr, q)) for k, q in PERCENTILES.items()}, "max": float(np.max(arr))}
+
+
+def _clock_offset_s() -> float:
+    """time.time() − time.monotonic(), read where the two calls are closest together."""
+    best_gap, offset = math.inf, 0.0
+    for _ in range(CLOCK_OFFSET_SAMPLES):
+        m0 = time.monotonic()
+        wall = time.time()
+        m1 = time.monotonic()
+        if m1 - m0 < best_gap:
+            best_gap, offset = m1 - m0, wall - 0.5 * (m0 + m1)
+    return offset
+
+
+def _set_timer_slack(ns: int) -> bool:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _sleep_until(deadline_mono: float) -> None:
+    while True:
+        remaining = deadline_mono - time.monotonic()
+        if remaining <= 0.0:
+            return
+        time.sleep(remaining)
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop: threading.Event, reason: list[str]):
+    """SIGINT/SIGTERM set ``stop`` (main thread only; elsewhere the caller's event rules)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        reason.append(signal.Signals(signum).name)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def write_outputs(node: SimNode, out_dir: str | Path, report: Mapping[str, Any]) -> dict[str, str]:
+    """Ground truth (npz) and the report (JSON), both atomic; returns their paths."""
+    out = Path(out_dir)
+    paths = {"ground_truth": str(out / GROUND_TRUTH_FILE), "metrics": str(out / METRICS_FILE)}
+    node.ground_truth().save(paths["ground_truth"])
+    write_text(paths["metrics"], json.dumps(report, indent=2) + "\n")
+    return paths
+
+
+def run_realtime(node: SimNode, bus: can.BusABC, duration_s: float, params: RealtimeParams, *,
+                 out_dir: str | Path | None = None, stop: threading.Event | None = None,
+                 bus_info: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Run ``node`` for ``duration_s`` of wall-clock time on ``bus`` (HIL; DESIGN §6).
+
+    Wakes at each next sample instant (absolute deadline on ``time.monotonic``), drains the
+    bus without blocking, advances the node to *now* (so after a late wake-up it integrates
+    several steps and sends the missed frames at once), and sends the frames stamped with
+    ``time.time()`` at the send. Stops at ``duration_s`` (clipped to the scenario), on
+    SIGINT/SIGTERM or when ``stop`` is set; then writes ``groundtruth.npz`` and
+    ``metrics.json`` into ``out_dir`` (if given) and returns the report: ``node.metrics()``
+    plus ``realtime_factor``, ``timing`` (wake-up and frame-send lateness in µs,
+    p50/p99/p999/max) and ``bus`` (the bus class and ``bus_info``, e.g. interface/channel)."""
+    if not duration_s > 0.0:
+        raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    stop = threading.Event() if stop is None else stop
+    reason: list[str] = []
+    if params.timer_slack_ns and not _set_timer_slack(params.timer_slack_ns):
+        log.warning("sim: cannot set timer slack to %d ns; pacing jitter will be larger", params.timer_slack_ns)
+    if params.gc_freeze:
+        gc.collect()
+        gc.freeze()
+    while bus.recv(timeout=0.0) is not None:  # traffic from before the run has no virtual time
+        pass
+    wake_late: list[float] = []
+    send_late: list[float] = []
+    send_errors = 0
+    max_catch_up = 0
+    start_v = node.until_s
+    end_v = min(start_v + duration_s, node.end_time_s)
+    t0_mono = time.monotonic() - start_v
+    epoch_of_v0 = t0_mono + _clock_offset_s()
+    wall_start = time.monotonic()
+    cpu_start = time.process_time()
+    with _stop_on_signals(stop, reason):
+        while True:  # at least one advance, so a run stopped at once still has a ground truth
+            nxt = node.next_frame_time_s()
+            deadline = end_v if nxt is None or nxt > end_v else nxt
+            _sleep_until(t0_mono + deadline)
+            now_v = time.monotonic() - t0_mono
+            wake_late.append(now_v - deadline)
+            received = []
+            while (msg := bus.recv(timeout=0.0)) is not None:
+                msg.timestamp = msg.timestamp - epoch_of_v0 if msg.timestamp > 0.0 else now_v
+                received.append(msg)
+            k_before = node.step_index
+            frames = node.advance(min(now_v, end_v), received)
+            max_catch_up = max(max_catch_up, node.step_index - k_before)
+            for msg in frames:
+                send_late.append(time.monotonic() - t0_mono - msg.timestamp)
+                msg.timestamp = time.time()
+                try:
+                    bus.send(msg)
+                except can.CanError as exc:
+                    send_errors += 1
+                    log.warning("sim: send failed: %s", exc)
+            if deadline >= end_v or stop.is_set():
+                break
+    wall_s = time.monotonic() - wall_start
+    cpu_s = time.process_time() - cpu_start
+    if params.gc_freeze:
+        gc.unfreeze()
+    stopped_by = reason[0] if reason else ("stop" if stop.is_set() else "duration")
+    report = node.metrics()
+    report["realtime_factor"] = (node.until_s - start_v) / wall_s if wall_s > 0.0 else None
+    report["timing"] = {"wakeups": len(wake_late), "wake_late_us": _percentiles_us(wake_late),
+                        "frame_send_late_us": _percentiles_us(send_late), "max_catch_up_steps": max_catch_up,
+                        "send_errors": send_errors, "wall_s": wall_s,
+                        "cpu_percent": PERCENT * cpu_s / wall_s if wall_s > 0.0 else None, "stopped_by": stopped_by}
+    report["bus"] = {"class": type(bus).__name__, "channel_info": str(bus.channel_info), **(bus_info or {})}
+    if out_dir is not None:
+        report["files"] = write_outputs(node, out_dir, report)
+    return report
