@@ -12,7 +12,7 @@ import numpy as np
 
 from firmware_model.step import ControlInputs, FirmwareController
 from firmware_model.vehicle import CornerDesign
-from sim_bridge import plant
+from sim_bridge import groundtruth, plant
 from sim_bridge.actuator import ActuatorParams
 from sim_bridge.scenarios import ScenarioInputs
 from sim_bridge.sensors import Sensor
@@ -37,8 +37,7 @@ class PlantRun:
         return self.out.shape[0] * self.dt_s
 
     def energy_residual_rel(self) -> float:
-        residual, flow = plant.energy_residual(self.setup, self.x_start, self.x_end)
-        return abs(residual) / flow if flow > 0.0 else abs(residual)
+        return groundtruth.energy_residual_rel(self.setup, self.x_start, self.x_end)
 
 
 def plant_arrays(inputs: ScenarioInputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -117,12 +116,12 @@ def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioIn
     return ClosedLoopRun(setup, out, x_start, x, inputs.dt_s, wall, inputs.limits, commands, clamped)
 
 
-def limits_respected(run: PlantRun, actuator: ActuatorParams, max_command_rad_s: float) -> bool:
+def limits_respected(run: PlantRun, max_command_rad_s: float) -> bool:
     """Torque, battery power and speed within the limit set; every command within ±max."""
-    lim = actuator.limit_sets[run.setup_limits]
-    ok = (np.max(np.abs(run.out[:, plant.OUT_TORQUE])) <= lim.torque_n_m * (1 + LIMIT_RTOL)
-          and np.max(run.out[:, plant.OUT_P_BATTERY]) <= lim.power_w * (1 + LIMIT_RTOL)
-          and np.max(np.abs(run.out[:, plant.OUT_W_SL])) <= actuator.max_output_speed_rad_s)
+    fig = groundtruth.limit_figures(run.out, run.setup.dv)
+    ok = (fig["torque_max_abs_n_m"] <= fig["torque_limit_n_m"] * (1 + LIMIT_RTOL)
+          and fig["battery_power_max_w"] <= fig["power_limit_w"] * (1 + LIMIT_RTOL)
+          and fig["speed_max_abs_rad_s"] <= fig["speed_limit_rad_s"])
     if isinstance(run, ClosedLoopRun):
         ok = ok and bool(np.max(np.abs(run.commands_rad_s)) <= max_command_rad_s)
     return bool(ok)

@@ -86,7 +86,7 @@ def run_scenario(args: argparse.Namespace) -> ScenarioResult:
     runs["savgs"] = active
     report["savgs"] = run_metrics(active.out, load)
     report["ratio"] = ratios(report["savgs"], report["passive"])
-    report["limits_respected"] = mil.limits_respected(active, actuator, controller.max_speed_rad_s)
+    report["limits_respected"] = mil.limits_respected(active, controller.max_speed_rad_s)
     report["energy_residual_rel"] = max(passive.energy_residual_rel(), active.energy_residual_rel())
     report["realtime_factor"] = passive.duration_s / (passive.wall_s + active.wall_s)
     report["commands_clamped"] = active.clamped_cycles
