@@ -30,6 +30,8 @@ def add_parser(subparsers: Any) -> None:
                    help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     p.add_argument("--summary", default=None, metavar="PATH",
                    help="run summary JSON (default: paths.summary of the daemon YAML)")
+    p.add_argument("--exo-angle-deg", type=float, default=None, metavar="DEG",
+                   help="exogenous SL angle command (default: ecu.command.exo_angle_deg of the daemon YAML)")
     p.add_argument("--json", action="store_true", help="print the run summary as one JSON object on stdout")
     p.set_defaults(func=run)
 
@@ -38,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a finite number > 0 s, got {args.duration}")
     try:
-        summary = run_daemon(args.config, args.bus_config, duration_s=args.duration, summary_path=args.summary)
+        summary = run_daemon(args.config, args.bus_config, duration_s=args.duration, summary_path=args.summary,
+                             exo_angle_deg=args.exo_angle_deg)
     except (BusSetupError, DaemonError, SchedulerError, DbcError) as exc:
         raise UserError(str(exc)) from None
     if args.json:

@@ -1,0 +1,64 @@
+# The ECU daemon (daemon/, `savgs daemon`): rate, scheduling, RT setup, input validity,
+# state machine, command limits, telemetry. DESIGN.md §5-§6, issues 4 and 5.
+# Read by daemon.main.load_daemon_config; every field is checked (file and field named on error).
+
+rate_hz: 1000.0                 # control rate; the controller artifact is discretised at this rate (DESIGN §4)
+max_frames_per_cycle: 64        # frames drained per cycle at most (bounds the cycle under a flood; the rest waits)
+dbc: null                       # null: the shipped dbc/savgs.dbc
+
+control_law:
+  # "module:function" called as function(rate_hz=..., **args) -> object with reset()/step()
+  # (daemon.ecu.ControlLaw). The firmware step lives in firmware_model/step.py.
+  factory: firmware_model.step:load_control_law
+  args: {}
+
+scheduler:
+  # sleep (time.sleep, 1 ns timer slack) | timerfd (CLOCK_MONOTONIC, absolute) | spin (needs RT priority).
+  # Measured here (DESIGN §6): sleep p99 252 us, timerfd p99 110-160 us at ~3 % CPU,
+  # FIFO+pinning+mlockall+gc off+spin p99 80 us at ~18 % CPU.
+  wait: timerfd
+  spin_margin_us: 200.0         # spin: sleep until this long before the deadline, then spin
+
+realtime:
+  # Each item degrades to a warning where not permitted (no root / CAP_SYS_NICE / memlock limit).
+  sched_fifo_priority: 0        # 1..99 requests SCHED_FIFO at that priority; 0 leaves the default scheduler
+  cpu_affinity: []              # e.g. [1] pins the daemon to CPU 1; [] leaves the affinity alone
+  mlockall: false               # MCL_CURRENT | MCL_FUTURE
+  gc_freeze: true               # gc.freeze() after start-up: start-up objects never scanned again
+  gc_disable: true              # no collector pauses in the loop (the cycle creates no reference cycles)
+
+ecu:
+  inputs:                       # exactly the frames the controller reads; timeout from the frame's bus timestamp
+    BODY_ACC: {timeout_periods: 3.0}      # x GenMsgCycleTime (1 ms) = 3 ms
+    WHEEL_NODE: {timeout_periods: 3.0}
+    ACT_DRIVE: {timeout_periods: 3.0}
+  validity:                     # opendbc CANParser-style hysteresis (daemon/validity.py)
+    error_limit: 5              # faults (CRC, counter, range, format, time) that latch an input invalid
+    error_recover_level: 0      # latched until clean frames bring the count back down to this
+    max_delta_counter: 1        # alive-counter step accepted; 1 = any lost or repeated frame is a fault
+    future_tolerance_s: 0.0005  # a frame may carry a timestamp this much after the cycle time
+  state:                        # daemon/state.py; cycles at rate_hz
+    # Simulator dies: inputs time out after 3 ms, DEGRADED (zero speed) at the next cycle, SAFE
+    # 4 cycles later: SAFE <= ~8 ms after the last frame, i.e. < 10 ms after the first missed deadline.
+    safe_after_cycles: 5        # N: the N-th cycle in DEGRADED without recovery enters SAFE (latched)
+    degraded_recover_cycles: 2  # R: DEGRADED -> ACTIVE (controller resumed, no reset) after R valid cycles
+    recover_debounce_cycles: 100   # M: SAFE -> ACTIVE (controller reset) after M valid cycles (100 ms)
+    init_debounce_cycles: 10    # I: INIT -> ACTIVE (controller reset) after I valid cycles at start-up (10 ms)
+  command:
+    max_sl_speed_radps: 14.35   # 137 rpm max SL output speed (paper Table A.4); also clamped to the DBC range
+    exo_angle_deg: 90.0         # exogenous SL angle command theta_SL^(e) sent in SlAngleCmd_rad
+    drive_fault_is_invalid: true   # ACT_DRIVE.DriveFault = 1 makes the inputs invalid (zero speed, then SAFE)
+  status:
+    period_cycles: 10           # SAVGS_STATUS every 10 cycles = its 10 ms GenMsgCycleTime at 1 kHz
+
+timing:                         # daemon/timing.py
+  histogram_max_us: 20000       # 1 us bins up to 20 ms, then an overflow bin (max kept exactly)
+  bin_us: 1
+  miss_threshold_us: 500.0      # a wake-up later than this is a miss (issue 5: misses > 500 us per million)
+  status_window_cycles: 1000    # SAVGS_STATUS timing figures cover the last completed 1 s window
+  status_bin_us: 10             # = DBC scale of WakeLateP99_us / SensorToCmdP99_us
+  status_max_us: 2550           # = DBC max of WakeLateP99_us / SensorToCmdP99_us
+
+paths:                          # written atomically on exit
+  timing_histogram: out/daemon_timing.json
+  summary: out/daemon_summary.json

@@ -1,0 +1,300 @@
+"""The ECU daemon process: config, bus, RT setup, the fixed-rate loop, clean shutdown.
+
+One job: run ``EcuCore`` on a real bus in real time (DESIGN.md §6, issue 4 item 2,
+issue 5 items 1-2). Each cycle drains the bus without blocking (at most
+``max_frames_per_cycle`` frames, oldest first), stamps the cycle with ``time.time()``
+*after* draining — the timebase of the frames' kernel timestamps (socketcan,
+udp_multicast: CLOCK_REALTIME), never the time a frame was read — calls
+``EcuCore.cycle`` and sends what it returns. Deadlines are CLOCK_MONOTONIC (scheduler.py).
+
+Per cycle the loop records into ``daemon.timing``: wake lateness and compute time (the
+scheduler), and on cycles where the controller ran, each input's age at use
+(``now_s - frame timestamp``) and sensor-to-command latency (newest used frame's
+timestamp to the ``time.time()`` after the command was sent).
+
+The loop never raises: a bus receive or send error is counted; an exception in a cycle
+forces SAFE, is counted, and a zero-speed command is still sent. SIGINT/SIGTERM stop the
+loop; then a final SAFE zero-speed command and a status frame are sent, and the full
+timing histograms and a run summary are written atomically.
+
+The control law comes from ``make_control_law``: the ``control_law.factory``
+("module:function") of config/daemon.yaml, called as ``factory(rate_hz=..., **args)``
+and refused if it reports a ``rate_hz`` other than the daemon's; ``run_daemon`` also
+accepts another factory (SIL, tests).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from daemon.bus import DEFAULT_BUS_PATH, BusConfig, BusSetupError, bus_kwargs, load_bus_config, open_bus
+from daemon.ecu import ControlLaw, EcuConfig, EcuCore
+from daemon.scheduler import (
+    NS_PER_S,
+    RealtimeConfig,
+    RealtimeSetup,
+    Scheduler,
+    SchedulerConfig,
+    StopFlag,
+    make_waiter,
+    timer_slack_ns,
+)
+from daemon.timing import CycleTiming, TimingConfig
+from dbc.busload import bus_load
+from dbc.codec import DEFAULT_DBC_PATH, load_codec
+from firmware_model.atomic import write_text
+from firmware_model.config import ConfigError, bounded, load_yaml
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "daemon.yaml"
+FACTORY_SEPARATOR = ":"
+FULL_LOAD = 1.0   # worst-case bus load the configured rate may not exceed
+
+
+class DaemonError(RuntimeError):
+    """The daemon cannot start as configured; one line."""
+
+
+@dataclass(frozen=True)
+class ControlLawConfig:
+    """``control_law``: where the firmware step comes from."""
+
+    factory: str                                     # "package.module:function"
+    args: dict[str, Any] = field(default_factory=dict)   # extra keyword arguments of the factory
+
+
+@dataclass(frozen=True)
+class PathsConfig:
+    """``paths``: files written on exit (relative to the working directory)."""
+
+    timing_histogram: str
+    summary: str
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """config/daemon.yaml."""
+
+    rate_hz: float = bounded(gt=0, unit="Hz")
+    max_frames_per_cycle: int = bounded(gt=0)
+    control_law: ControlLawConfig
+    scheduler: SchedulerConfig
+    realtime: RealtimeConfig
+    ecu: EcuConfig
+    timing: TimingConfig
+    paths: PathsConfig
+    dbc: str | None = None        # None: the shipped dbc/savgs.dbc
+
+
+def load_daemon_config(path: str | Path = DEFAULT_CONFIG_PATH) -> DaemonConfig:
+    """Read config/daemon.yaml; ``ConfigError`` names the file and the field."""
+    return load_yaml(DaemonConfig, path)
+
+
+def make_control_law(config: DaemonConfig, source: str = str(DEFAULT_CONFIG_PATH)) -> ControlLaw:
+    """Build the control law from ``control_law.factory``; every failure to find or build
+    it is a ``ConfigError`` naming the config field."""
+    spec = config.control_law.factory
+    module_name, sep, func_name = spec.partition(FACTORY_SEPARATOR)
+    where = "control_law.factory"
+    if not sep or not module_name or not func_name:
+        raise ConfigError(source, where, f"must be 'module:function', got {spec!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(source, where, f"cannot import {module_name!r}: {exc}") from None
+    factory = getattr(module, func_name, None)
+    if not callable(factory):
+        raise ConfigError(source, where, f"{module_name} has no function {func_name!r}")
+    try:
+        law = factory(rate_hz=config.rate_hz, **config.control_law.args)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError, OSError, LookupError) as exc:
+        raise ConfigError(source, "control_law", f"{spec} failed: {exc}") from None
+    for method in ("reset", "step"):
+        if not callable(getattr(law, method, None)):
+            raise ConfigError(source, where, f"{spec} returned {type(law).__name__}, which has no {method}()")
+    law_rate_hz = getattr(law, "rate_hz", None)   # the firmware reports the rate it was discretised at
+    if isinstance(law_rate_hz, float | int) and not math.isclose(law_rate_hz, config.rate_hz):
+        raise ConfigError(source, "rate_hz", f"{config.rate_hz:g} Hz, but the control law from {spec} was "
+                          f"discretised at {law_rate_hz:g} Hz (re-run `savgs synth` at this rate)")
+    return law
+
+
+def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: Any) -> float:
+    """Worst-case bus load at ``rate_hz``; refuse a rate the bus cannot carry."""
+    load = bus_load(codec_database, bus_config.bitrate, config.rate_hz).load_worst_case
+    if load > FULL_LOAD:
+        raise DaemonError(f"rate_hz {config.rate_hz:g} needs {load:.0%} of the {bus_config.bitrate} bit/s bus "
+                          "(worst case): the bus cannot carry it; lower the rate or raise the bitrate")
+    return load
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class _LoopCounters:
+    __slots__ = ("loop_faults", "rx_errors", "tx_errors")
+
+    def __init__(self) -> None:
+        self.rx_errors = self.tx_errors = self.loop_faults = 0
+
+
+def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: str | Path = DEFAULT_BUS_PATH, *,
+               duration_s: float | None = None, summary_path: str | Path | None = None,
+               control_law_factory: Callable[[DaemonConfig], ControlLaw] | None = None,
+               stop: StopFlag | None = None, exo_angle_deg: float | None = None,
+               log: Callable[[str], None] = _stderr) -> dict[str, Any]:
+    """Run the daemon until SIGINT/SIGTERM, ``stop``, or ``duration_s``; returns the run
+    summary (also written to ``summary_path`` or ``paths.summary``). ``exo_angle_deg``
+    overrides ``ecu.command.exo_angle_deg`` (a scenario's θ_e)."""
+    source = str(config_path)
+    config = load_daemon_config(config_path)
+    codec = load_codec(config.dbc or DEFAULT_DBC_PATH)
+    bus_config = load_bus_config(bus_config_path)
+    load = check_bus_load(config, bus_config, codec.database)
+    law = control_law_factory(config) if control_law_factory else make_control_law(config, source)
+    timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
+    core = EcuCore(config.ecu, codec, law, rate_hz=config.rate_hz, timing=timing, source=source,
+                   exo_angle_deg=exo_angle_deg)
+    stop = stop or StopFlag()
+    restore_signals = _install_signal_handlers(stop)   # from here on a SIGTERM is a clean stop
+    rt = RealtimeSetup(config.realtime)
+    report = rt.apply()
+    try:
+        waiter = make_waiter(config.scheduler)
+    except Exception:
+        rt.restore()
+        restore_signals()
+        raise
+    report.timer_slack_ns = timer_slack_ns()      # as the wait strategy left it
+    for line in report.lines():
+        log(line)
+    bus: can.BusABC | None = None
+    counters = _LoopCounters()
+    start_ns = time.monotonic_ns()
+    try:
+        bus = open_bus(bus_config)
+        period_ns = round(NS_PER_S / config.rate_hz)
+        end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
+        body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters)
+        scheduler = Scheduler(period_ns, waiter, timing)
+        scheduler.run(body, stop, end_ns)
+        if not stop.requested:
+            stop.request("duration reached")
+    finally:
+        elapsed_s = (time.monotonic_ns() - start_ns) / NS_PER_S
+        if bus is not None:
+            for msg in core.shutdown(time.time()):
+                _send_quiet(bus, msg, counters)
+        waiter.close()
+        restore_signals()
+        rt.restore()
+        if bus is not None:
+            bus.shutdown()
+    summary = {
+        "config": source,
+        "bus": {k: v for k, v in bus_kwargs(bus_config).items() if k in ("interface", "channel")},
+        "bus_load_worst_case": load,
+        "rate_hz": config.rate_hz,
+        "wait": config.scheduler.wait,
+        "duration_s": elapsed_s,
+        "stop_reason": stop.reason,
+        "rx_errors": counters.rx_errors,
+        "tx_errors": counters.tx_errors,
+        "loop_faults": counters.loop_faults,
+        "rt": asdict(report),
+        "ecu": core.summary(),
+        "timing": timing.summary(),
+        "timing_histogram": config.paths.timing_histogram,
+    }
+    timing.dump(config.paths.timing_histogram)
+    write_text(summary_path or config.paths.summary, json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
+def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> None:
+    try:
+        bus.send(msg)
+    except Exception:
+        counters.tx_errors += 1
+
+
+def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: int,
+               counters: _LoopCounters) -> Callable[[], None]:
+    """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle)."""
+    frames: list[can.Message] = []
+    recv, send, cycle, wall = bus.recv, bus.send, core.cycle, time.time
+    inputs = core.validity.inputs
+    n_inputs = range(len(inputs))
+    ns = NS_PER_S
+
+    def body() -> None:
+        try:
+            frames.clear()
+            try:
+                while len(frames) < max_frames:
+                    msg = recv(0.0)
+                    if msg is None:
+                        break
+                    frames.append(msg)
+            except Exception:
+                counters.rx_errors += 1
+            now_s = wall()
+            for msg in cycle(now_s, frames):
+                try:
+                    send(msg)
+                except Exception:
+                    counters.tx_errors += 1
+            if core.stepped:
+                sent_s = wall()
+                newest_s = core.newest_input_timestamp_s
+                if math.isfinite(newest_s):
+                    timing.record_sensor_to_cmd(int((sent_s - newest_s) * ns))
+                for i in n_inputs:
+                    timing.record_input_age(i, int((now_s - inputs[i].timestamp_s) * ns))
+        except Exception:  # never out of the loop: SAFE, counted, zero speed
+            counters.loop_faults += 1
+            try:  # shutdown() forces SAFE and builds the zero-speed command
+                for msg in core.shutdown(wall()):
+                    send(msg)
+            except Exception:
+                counters.tx_errors += 1
+
+    return body
+
+
+def _install_signal_handlers(stop: StopFlag) -> Callable[[], None]:
+    """SIGINT/SIGTERM request a clean stop; returns the function that restores the old handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = {}
+
+    def handler(signum: int, _frame: Any) -> None:
+        stop.request(signal.Signals(signum).name)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, handler)
+
+    def restore() -> None:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+    return restore
+
+
+__all__ = ["BusSetupError", "DaemonConfig", "DaemonError", "RealtimeConfig", "load_daemon_config",
+           "make_control_law", "run_daemon"]
