@@ -10,6 +10,9 @@ control_law:
   # "module:function" called as function(rate_hz=..., **args) -> object with reset()/step()
   # (daemon.ecu.ControlLaw). The firmware step lives in firmware_model/step.py.
   factory: firmware_model.step:load_control_law
+  # Defaults: artifact out/controller.json (relative to the working directory, as `savgs synth`
+  # writes it), the repo's vehicle/controller/firmware YAML, the rear corner. A stale artifact
+  # (config changed since synthesis) is refused.
   args: {}
 
 scheduler:

@@ -25,11 +25,16 @@ from typing import Any
 import numpy as np
 
 from firmware_model.atomic import write_text
-from firmware_model.config import ConfigError
+from firmware_model.config import ConfigError, file_sha256
 from firmware_model.linear_model import FloatArray, StateSpace
 
 SCHEMA = "savgs-controller/1"
 _DIGEST_KEY = "payload_sha256"
+
+
+def controller_config_hash(config_path: str | Path, vehicle_path: str | Path, corner_name: str) -> str:
+    """The hash an artifact must carry to be current for these config files and this corner."""
+    return hashlib.sha256(f"{file_sha256(config_path, vehicle_path)}:{corner_name}".encode()).hexdigest()
 
 
 @dataclass(frozen=True)

@@ -26,11 +26,14 @@ from typing import NamedTuple
 import numpy as np
 
 from firmware_model.alpha import AlphaMap
-from firmware_model.artifact import ControllerArtifact, load_artifact
+from firmware_model.artifact import ControllerArtifact, controller_config_hash, load_artifact
 from firmware_model.config import bounded, load_yaml
-from firmware_model.vehicle import CornerDesign
+from firmware_model.vehicle import DEFAULT_VEHICLE_PATH, CornerDesign, corner_design, load_vehicle
 
-DEFAULT_FIRMWARE_PATH = Path(__file__).resolve().parent.parent / "config" / "firmware.yaml"
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+DEFAULT_FIRMWARE_PATH = CONFIG_DIR / "firmware.yaml"
+DEFAULT_CONTROLLER_CONFIG = CONFIG_DIR / "controller.yaml"
+DEFAULT_ARTIFACT = "out/controller.json"  # relative to the working directory, as `savgs synth` writes it
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 
@@ -146,7 +149,13 @@ class FirmwareController:
         return StepOutput(limited, u, alpha, limited != cmd)
 
 
-def load_control_law(artifact_path: str | Path, corner: CornerDesign, params: FirmwareParams,
-                     expected_config_hash: str | None = None) -> FirmwareController:
-    """The firmware as the daemon flashes it: artifact (refused if stale or corrupt) + corner."""
-    return FirmwareController(load_artifact(artifact_path, expected_config_hash), corner, params)
+def load_control_law(rate_hz: float, artifact: str = DEFAULT_ARTIFACT, vehicle: str = str(DEFAULT_VEHICLE_PATH),
+                     corner: str = "rear", firmware: str = str(DEFAULT_FIRMWARE_PATH),
+                     controller_config: str = str(DEFAULT_CONTROLLER_CONFIG)) -> FirmwareController:
+    """The firmware as the daemon flashes it (``control_law.factory`` in config/daemon.yaml):
+    the artifact, refused if corrupt or stale against the controller and vehicle YAML, plus
+    the corner's design data. ``rate_hz`` is the daemon's; the daemon checks it against the
+    artifact's."""
+    expected = controller_config_hash(controller_config, vehicle, corner)
+    design = corner_design(load_vehicle(vehicle), corner)
+    return FirmwareController(load_artifact(artifact, expected), design, load_firmware_params(firmware))

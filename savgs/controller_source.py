@@ -11,9 +11,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from firmware_model.artifact import ControllerArtifact, load_artifact, write_artifact
+from firmware_model.artifact import ControllerArtifact, controller_config_hash, load_artifact, write_artifact
 from firmware_model.config import ConfigError
-from savgs.commands.synth import DEFAULT_CONFIG, DEFAULT_OUT, controller_config_hash, synthesise_artifact
+from savgs.commands.synth import DEFAULT_CONFIG, DEFAULT_OUT, synthesise_artifact
 
 
 def obtain_controller(artifact_path: str | None, *, config_path: str = DEFAULT_CONFIG, vehicle_path: str,

@@ -116,12 +116,10 @@ def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioIn
     return ClosedLoopRun(setup, out, x_start, x, inputs.dt_s, wall, inputs.limits, commands, clamped)
 
 
-def limits_respected(run: PlantRun, max_command_rad_s: float) -> bool:
-    """Torque, battery power and speed within the limit set; every command within ±max."""
-    fig = groundtruth.limit_figures(run.out, run.setup.dv)
-    ok = (fig["torque_max_abs_n_m"] <= fig["torque_limit_n_m"] * (1 + LIMIT_RTOL)
-          and fig["battery_power_max_w"] <= fig["power_limit_w"] * (1 + LIMIT_RTOL)
-          and fig["speed_max_abs_rad_s"] <= fig["speed_limit_rad_s"])
-    if isinstance(run, ClosedLoopRun):
-        ok = ok and bool(np.max(np.abs(run.commands_rad_s)) <= max_command_rad_s)
-    return bool(ok)
+def limits_respected(out: np.ndarray, dv: np.ndarray, commands_rad_s: np.ndarray, max_command_rad_s: float) -> bool:
+    """Torque, battery power and speed within the drive's limit set; every command within ±max."""
+    fig = groundtruth.limit_figures(out, dv)
+    return bool(fig["torque_max_abs_n_m"] <= fig["torque_limit_n_m"] * (1 + LIMIT_RTOL)
+                and fig["battery_power_max_w"] <= fig["power_limit_w"] * (1 + LIMIT_RTOL)
+                and fig["speed_max_abs_rad_s"] <= fig["speed_limit_rad_s"]
+                and (commands_rad_s.size == 0 or np.max(np.abs(commands_rad_s)) <= max_command_rad_s))

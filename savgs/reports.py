@@ -373,7 +373,7 @@ def run_sweep(args: argparse.Namespace, offsets_deg: FloatArray) -> tuple[dict, 
     reference_run = runs[swept[0]] if swept else savgs_at_offset(rig, reference_offset)
     active = [run_metrics(runs[float(off)].out, load) for off in offsets_deg]
     max_cmd = FirmwareController(rig.artifact, rig.corner, rig.firmware).max_speed_rad_s
-    limits_ok = [mil.limits_respected(r, max_cmd) for r in runs.values()]
+    limits_ok = [mil.limits_respected(r.out, r.setup.dv, r.commands_rad_s, max_cmd) for r in runs.values()]
     report = sweep_report(args.scenario, offsets_deg, passive, active, run_metrics(reference_run.out, load),
                           reference_offset, limits_ok, passive_run.duration_s)
     wall = passive_run.wall_s + sum(r.wall_s for r in runs.values())

@@ -608,7 +608,7 @@ def _schedule(codec: Codec, frame: str, signals: Mapping[str, str], models: Mapp
 
 def node_from_config(config: SimConfig, scenario: str, duration_s: float | None = None, *,
                      road_seed: int | None = None, sensor_seed: int | None = None,
-                     codec: Codec | None = None) -> SimNode:
+                     codec: Codec | None = None, limit_set: str | None = None) -> SimNode:
     """Build a node from ``config/sim.yaml`` and the files it names (ConfigError / DbcError /
     ValueError on bad input)."""
     files = config.files
@@ -617,7 +617,7 @@ def node_from_config(config: SimConfig, scenario: str, duration_s: float | None 
     sensors = load_sensors(files.sensors)
     inputs = scenario_inputs(load_scenario(files.scenarios, scenario), config.plant_step_s, duration_s, road_seed)
     return SimNode(corner, actuator, inputs, sensors, codec or load_codec(files.dbc), config.drive,
-                   sensor_seed=sensor_seed)
+                   sensor_seed=sensor_seed, limit_set=limit_set)
 
 
 # ----------------------------------------------------------------------------- real time

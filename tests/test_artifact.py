@@ -9,12 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.artifact import ControllerArtifact, load_artifact, to_json_text, write_artifact
+from firmware_model.artifact import (
+    ControllerArtifact,
+    controller_config_hash,
+    load_artifact,
+    to_json_text,
+    write_artifact,
+)
 from firmware_model.config import ConfigError
 from firmware_model.linear_model import StateSpace
 from firmware_model.vehicle import DEFAULT_VEHICLE_PATH
 from savgs.cli import main
-from savgs.commands.synth import controller_config_hash
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "config" / "controller.yaml"

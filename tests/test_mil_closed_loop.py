@@ -41,7 +41,7 @@ def test_savgs_improves_comfort_with_continuous_limits(rear, actuator_params, ar
                                               "continuous")
     print(f"{name}: RMS ratio {ratio['zs_acc_rms']:.3f}, power {metrics['power_avg_w']:.0f} W")
     assert ratio["zs_acc_rms"] < 1.0
-    assert mil.limits_respected(active, controller.max_speed_rad_s)
+    assert mil.limits_respected(active.out, active.setup.dv, active.commands_rad_s, controller.max_speed_rad_s)
     assert active.energy_residual_rel() <= 1e-6
     if name in PAPER_POWER_W:
         assert PAPER_POWER_W[name] / 2 <= metrics["power_avg_w"] <= 2 * PAPER_POWER_W[name]
@@ -51,7 +51,7 @@ def test_bump_with_peak_limits(rear, actuator_params, artifact, firmware_params,
     ratio, _, active, controller = _run(rear, actuator_params, artifact, firmware_params, scenarios["bump"], "peak")
     assert ratio["zs_acc_rms"] <= 0.6
     assert ratio["tire_force_dyn_rms"] < 1.0 and ratio["susp_travel_peak"] < 1.0  # §4.2.1: all three improve
-    assert mil.limits_respected(active, controller.max_speed_rad_s)
+    assert mil.limits_respected(active.out, active.setup.dv, active.commands_rad_s, controller.max_speed_rad_s)
 
 
 def test_wrong_alpha_sign_is_caught(rear, actuator_params, artifact, firmware_params, scenarios):

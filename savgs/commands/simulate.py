@@ -6,6 +6,8 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from daemon.main import load_daemon_config
+from dbc.codec import load_codec
 from firmware_model.step import DEFAULT_FIRMWARE_PATH, FirmwareController, load_firmware_params
 from firmware_model.vehicle import DEFAULT_VEHICLE_PATH, corner_design, load_vehicle
 from savgs import mil
@@ -13,15 +15,19 @@ from savgs.cli import UserError, emit_json
 from savgs.commands.synth import DEFAULT_CONFIG as DEFAULT_CONTROLLER_CONFIG
 from savgs.controller_source import obtain_controller
 from savgs.metrics import METRIC_KEYS, ratios, run_metrics
+from savgs.sil import SilResult, run_sil
 from sim_bridge.actuator import DEFAULT_ACTUATOR_PATH, load_actuator
+from sim_bridge.node import SimNode, load_sim_config
 from sim_bridge.scenarios import SCENARIO_NAMES, load_scenario, scenario_inputs
 from sim_bridge.sensors import load_sensors, make_sensors
 
 PLANT_STEP_S = 2.5e-4  # DESIGN §3: random roads at 100 km/h carry content to ~280 Hz
-LEVELS = ("mil",)  # sil and hil arrive with the daemon and the simulator bridge
+LEVELS = ("mil", "sil")
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_SCENARIOS_PATH = CONFIG_DIR / "scenarios.yaml"
 DEFAULT_SENSORS_PATH = CONFIG_DIR / "sensors.yaml"
+DEFAULT_SIM_CONFIG = CONFIG_DIR / "sim.yaml"
+DEFAULT_DAEMON_CONFIG = CONFIG_DIR / "daemon.yaml"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +45,8 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--firmware", default=str(DEFAULT_FIRMWARE_PATH), help="firmware step YAML")
     p.add_argument("--controller-config", default=DEFAULT_CONTROLLER_CONFIG, help="controller (weights) YAML")
     p.add_argument("--controller", help="controller artifact (default out/controller.json, rebuilt if stale)")
+    p.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), help="simulator node YAML (sil, hil)")
+    p.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), help="daemon YAML (sil, hil)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -78,19 +86,46 @@ def run_scenario(args: argparse.Namespace) -> ScenarioResult:
     artifact = obtain_controller(args.controller, config_path=args.controller_config, vehicle_path=args.vehicle,
                                  corner_name=args.corner)
     controller = FirmwareController(artifact, corner, load_firmware_params(args.firmware))
-    sensors = make_sensors(load_sensors(args.sensors), args.seed)
-    try:
-        active = mil.run_savgs(corner, actuator, inputs, controller, sensors)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    runs["savgs"] = active
-    report["savgs"] = run_metrics(active.out, load)
+    if args.level == "mil":
+        sensors = make_sensors(load_sensors(args.sensors), args.seed)
+        try:
+            active = mil.run_savgs(corner, actuator, inputs, controller, sensors)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        runs["savgs"] = active
+        out, dv, commands, wall = active.out, active.setup.dv, active.commands_rad_s, active.wall_s
+        residual = active.energy_residual_rel()
+        report["commands_clamped"] = active.clamped_cycles
+    else:
+        sil = _run_sil(args, corner, actuator, inputs, controller)
+        truth = sil.node.ground_truth()
+        out, dv, commands, wall = truth.out, sil.node.setup.dv, truth.omega_cmd_rad_s, sil.result.wall_s
+        residual = sil.result.metrics["energy_residual_rel"]
+        report["ecu"] = sil.result.ecu_summary
+        report["bus"] = {"interface": "virtual", "frames_to_ecu": sil.result.frames_to_ecu,
+                         "frames_to_sim": sil.result.frames_to_sim,
+                         "commands": sil.result.metrics["commands"]}
+    report["savgs"] = run_metrics(out, load)
     report["ratio"] = ratios(report["savgs"], report["passive"])
-    report["limits_respected"] = mil.limits_respected(active, controller.max_speed_rad_s)
-    report["energy_residual_rel"] = max(passive.energy_residual_rel(), active.energy_residual_rel())
-    report["realtime_factor"] = passive.duration_s / (passive.wall_s + active.wall_s)
-    report["commands_clamped"] = active.clamped_cycles
+    report["limits_respected"] = mil.limits_respected(out, dv, commands, controller.max_speed_rad_s)
+    report["energy_residual_rel"] = max(passive.energy_residual_rel(), residual)
+    report["realtime_factor"] = passive.duration_s / (passive.wall_s + wall)
     return ScenarioResult(report, runs)
+
+
+@dataclasses.dataclass(frozen=True)
+class _SilRun:
+    node: SimNode
+    result: SilResult
+
+
+def _run_sil(args: argparse.Namespace, corner, actuator, inputs, controller: FirmwareController) -> _SilRun:
+    sim_cfg = load_sim_config(args.sim_config)
+    daemon_cfg = load_daemon_config(args.daemon_config)
+    codec = load_codec(sim_cfg.files.dbc)
+    node = SimNode(corner, actuator, inputs, load_sensors(args.sensors), codec, sim_cfg.drive,
+                   limit_set=inputs.limits, sensor_seed=args.seed)
+    return _SilRun(node, run_sil(node, daemon_cfg, codec, controller, inputs.theta_e_offset_deg))
 
 
 def print_table(report: dict) -> None:

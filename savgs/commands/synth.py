@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import io
 import sys
 from pathlib import Path
@@ -16,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from firmware_model.artifact import ControllerArtifact, write_artifact
+from firmware_model.artifact import ControllerArtifact, controller_config_hash, write_artifact
 from firmware_model.atomic import write_bytes
-from firmware_model.config import ConfigError, file_sha256, load_yaml
+from firmware_model.config import ConfigError, load_yaml
 from firmware_model.discretise import DiscretisationConfig, discretise_controller
 from firmware_model.hinf import (
     CONTROLLER_INPUT_NAMES,
@@ -70,11 +69,6 @@ class SynthesisResult:
     corner: Any
     disc: Any
     figures: dict
-
-
-def controller_config_hash(config_path: str | Path, vehicle_path: str | Path, corner_name: str) -> str:
-    """The hash an artifact must carry to be current for these config files and this corner."""
-    return hashlib.sha256(f"{file_sha256(config_path, vehicle_path)}:{corner_name}".encode()).hexdigest()
 
 
 def synthesise_artifact(config_path: str | Path, vehicle_path: str | Path, corner_name: str) -> SynthesisResult:

@@ -1,0 +1,68 @@
+"""Software in the loop (DESIGN.md §1): the daemon's real cycle code (``EcuCore``) and the
+real simulator node (``SimNode``) in one process, over python-can's ``virtual`` bus, on a
+virtual clock.
+
+Each control period the node integrates the plant up to t_k and puts the sensor frames of
+every sample instant ≤ t_k on the bus; the ECU drains the bus, runs its cycle at t_k and
+puts its command (stamped t_k) back; the node applies it from the plant step at t_k. So the
+codec, quantisation, E2E and validity logic are all exercised, deterministically and as fast
+as the CPU allows, with zero computation or wire delay (those are what HIL adds).
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from daemon.ecu import EcuCore
+from daemon.main import DaemonConfig
+from dbc.codec import Codec
+from firmware_model.step import FirmwareController
+from sim_bridge.node import SimNode
+
+
+@dataclass(frozen=True)
+class SilResult:
+    metrics: dict[str, Any]
+    ecu_summary: dict[str, Any]
+    wall_s: float
+    cycles: int
+    frames_to_ecu: int
+    frames_to_sim: int
+
+
+def _drain(bus: can.BusABC) -> list[can.Message]:
+    frames = []
+    while (msg := bus.recv(timeout=0.0)) is not None:
+        frames.append(msg)
+    return frames
+
+
+def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: FirmwareController,
+            exo_angle_deg: float) -> SilResult:
+    """Run ``node``'s scenario to its end with the ECU cycle in the loop."""
+    ecu = EcuCore(daemon_cfg.ecu, codec, law, rate_hz=daemon_cfg.rate_hz, exo_angle_deg=exo_angle_deg)
+    channel = f"savgs-sil-{uuid.uuid4().hex}"  # private channel: runs in one process never meet
+    options = {"interface": "virtual", "channel": channel, "preserve_timestamps": True,
+               "receive_own_messages": False}
+    period_s = 1.0 / daemon_cfg.rate_hz
+    end_s = node.end_time_s
+    to_ecu = to_sim = 0
+    with can.Bus(**options) as sim_bus, can.Bus(**options) as ecu_bus:
+        t0 = time.perf_counter()
+        k = 0
+        while (now_s := k * period_s) <= end_s:
+            for frame in node.advance(now_s, _drain(sim_bus)):
+                sim_bus.send(frame)
+                to_ecu += 1
+            for frame in ecu.cycle(now_s, _drain(ecu_bus)):
+                ecu_bus.send(frame)
+                to_sim += 1
+            k += 1
+        node.advance(end_s, _drain(sim_bus))
+        wall = time.perf_counter() - t0
+    return SilResult(node.metrics(), ecu.summary(), wall, k, to_ecu, to_sim)
