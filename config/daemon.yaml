@@ -24,8 +24,10 @@ scheduler:
 
 realtime:
   # Each item degrades to a warning where not permitted (no root / CAP_SYS_NICE / memlock limit).
-  sched_fifo_priority: 0        # 1..99 requests SCHED_FIFO at that priority; 0 leaves the default scheduler
-  cpu_affinity: []              # e.g. [1] pins the daemon to CPU 1; [] leaves the affinity alone
+  # 1..99 requests SCHED_FIFO at that priority (0 leaves the default scheduler). 80 as cyclictest
+  # -p 80 (DESIGN §6); the simulator runs at 70 on the other CPU (config/sim.yaml).
+  sched_fifo_priority: 80
+  cpu_affinity: [1]             # pins the daemon to CPU 1; [] leaves the affinity alone
   mlockall: false               # MCL_CURRENT | MCL_FUTURE
   gc_freeze: true               # gc.freeze() after start-up: start-up objects never scanned again
   gc_disable: true              # no collector pauses in the loop (the cycle creates no reference cycles)

@@ -36,3 +36,9 @@ realtime:
   timer_slack_ns: 1
   # gc.freeze() after setup: the collector then never walks the plant's and codec's objects.
   gc_freeze: true
+  # SCHED_FIFO just below the daemon's (80) and pinned apart from it: on these shared 2-core VMs
+  # the default scheduler lets either process stall for several ms, which the daemon rightly
+  # treats as a dead sensor (measured: 41 input timeouts in a 6 s bump without, see README).
+  # Degrades to a warning where not permitted.
+  sched_fifo_priority: 70
+  cpu_affinity: [0]

@@ -63,6 +63,7 @@ import gc
 import json
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -148,6 +149,8 @@ class RealtimeParams:
 
     timer_slack_ns: int = bounded(ge=0, unit="ns")  # 0 = leave the kernel default
     gc_freeze: bool
+    sched_fifo_priority: int = bounded(ge=0, le=99, default=0)  # 0 = leave the default scheduler
+    cpu_affinity: tuple[int, ...] = ()                           # () = leave the affinity alone
 
 
 @dataclasses.dataclass(frozen=True)
@@ -641,6 +644,21 @@ def _clock_offset_s() -> float:
     return offset
 
 
+def _apply_scheduling(params: RealtimeParams) -> None:
+    """SCHED_FIFO and CPU pinning where permitted; a warning (never a failure) where not."""
+    if params.cpu_affinity:
+        try:
+            os.sched_setaffinity(0, params.cpu_affinity)
+        except OSError as exc:
+            log.warning("sim: cannot pin to CPUs %s (%s)", list(params.cpu_affinity), exc.strerror)
+    if params.sched_fifo_priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(params.sched_fifo_priority))
+        except OSError as exc:
+            log.warning("sim: cannot use SCHED_FIFO %d (%s); pacing jitter will be larger",
+                        params.sched_fifo_priority, exc.strerror)
+
+
 def _set_timer_slack(ns: int) -> bool:
     try:
         libc = ctypes.CDLL(None, use_errno=True)
@@ -704,6 +722,7 @@ def run_realtime(node: SimNode, bus: can.BusABC, duration_s: float, params: Real
     reason: list[str] = []
     if params.timer_slack_ns and not _set_timer_slack(params.timer_slack_ns):
         log.warning("sim: cannot set timer slack to %d ns; pacing jitter will be larger", params.timer_slack_ns)
+    _apply_scheduling(params)
     if params.gc_freeze:
         gc.collect()
         gc.freeze()

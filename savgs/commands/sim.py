@@ -42,6 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", metavar="NAME", help=f"override bus.yaml's interface ({', '.join(BUS_INTERFACES)})")
     p.add_argument("--duration", type=float, metavar="S", help="run seconds (default: the scenario's)")
     p.add_argument("--seed", type=int, metavar="N", help="random-road seed (default: the scenario's)")
+    p.add_argument("--limits", choices=("peak", "continuous"), help="actuator limit set (default: the scenario's)")
     p.add_argument("--out", default=DEFAULT_OUT_DIR, metavar="DIR",
                    help=f"output directory (default {DEFAULT_OUT_DIR})")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -78,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     try:
         try:
-            node = node_from_config(config, args.scenario, args.duration, road_seed=args.seed, codec=codec)
+            node = node_from_config(config, args.scenario, args.duration, road_seed=args.seed, codec=codec,
+                                    limit_set=args.limits)
         except ConfigError:
             raise
         except ValueError as exc:

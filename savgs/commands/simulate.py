@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import shutil
+import tempfile
 from pathlib import Path
 
 from daemon.main import load_daemon_config
@@ -13,21 +15,26 @@ from firmware_model.vehicle import DEFAULT_VEHICLE_PATH, corner_design, load_veh
 from savgs import mil
 from savgs.cli import UserError, emit_json
 from savgs.commands.synth import DEFAULT_CONFIG as DEFAULT_CONTROLLER_CONFIG
+from savgs.commands.synth import DEFAULT_OUT
 from savgs.controller_source import obtain_controller
+from savgs.hil import HilError, HilRequest, HilRun, run_hil
 from savgs.metrics import METRIC_KEYS, ratios, run_metrics
 from savgs.sil import SilResult, run_sil
+from sim_bridge import plant
 from sim_bridge.actuator import DEFAULT_ACTUATOR_PATH, load_actuator
+from sim_bridge.groundtruth import GroundTruth
 from sim_bridge.node import SimNode, load_sim_config
 from sim_bridge.scenarios import SCENARIO_NAMES, load_scenario, scenario_inputs
 from sim_bridge.sensors import load_sensors, make_sensors
 
 PLANT_STEP_S = 2.5e-4  # DESIGN §3: random roads at 100 km/h carry content to ~280 Hz
-LEVELS = ("mil", "sil")
+LEVELS = ("mil", "sil", "hil")
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_SCENARIOS_PATH = CONFIG_DIR / "scenarios.yaml"
 DEFAULT_SENSORS_PATH = CONFIG_DIR / "sensors.yaml"
 DEFAULT_SIM_CONFIG = CONFIG_DIR / "sim.yaml"
 DEFAULT_DAEMON_CONFIG = CONFIG_DIR / "daemon.yaml"
+DEFAULT_BUS_CONFIG = CONFIG_DIR / "bus.yaml"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +64,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
     p.add_argument("--seed", type=int, help="random-road seed (default: scenario's)")
     p.add_argument("--passive-only", action="store_true", help="run only the passive suspension")
+    p.add_argument("--bus", default="auto", choices=("vcan0", "isolated", "auto"),
+                   help="hil: SocketCAN vcan0, udp_multicast in a lo-only namespace, or vcan0 when up")
+    p.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), help="bus YAML (hil)")
+    p.add_argument("--out", help="hil: keep the run's files (configs, logs, ground truth) in this directory")
     add_common_arguments(p)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=run)
@@ -96,6 +107,18 @@ def run_scenario(args: argparse.Namespace) -> ScenarioResult:
         out, dv, commands, wall = active.out, active.setup.dv, active.commands_rad_s, active.wall_s
         residual = active.energy_residual_rel()
         report["commands_clamped"] = active.clamped_cycles
+    elif args.level == "hil":
+        hil_run = _run_hil(args, inputs)
+        truth = GroundTruth.load(hil_run.ground_truth_path)
+        out, commands = truth.out, truth.omega_cmd_rad_s
+        dv = plant.plant_setup(corner, actuator, inputs.limits, locked=False).dv
+        wall = hil_run.sim_metrics["duration_s"]
+        residual = hil_run.sim_metrics["energy_residual_rel"]
+        report["timing"] = {"daemon": hil_run.daemon_summary["timing"], "sim": hil_run.sim_metrics["timing"]}
+        report["ecu"] = hil_run.daemon_summary["ecu"]
+        report["bus"] = {"kind": hil_run.bus, **hil_run.daemon_summary["bus"],
+                         "load_worst_case": hil_run.daemon_summary["bus_load_worst_case"],
+                         "commands": hil_run.sim_metrics["commands"]}
     else:
         sil = _run_sil(args, corner, actuator, inputs, controller)
         truth = sil.node.ground_truth()
@@ -111,6 +134,23 @@ def run_scenario(args: argparse.Namespace) -> ScenarioResult:
     report["energy_residual_rel"] = max(passive.energy_residual_rel(), residual)
     report["realtime_factor"] = passive.duration_s / (passive.wall_s + wall)
     return ScenarioResult(report, runs)
+
+
+def _run_hil(args: argparse.Namespace, inputs) -> HilRun:
+    keep = args.out is not None
+    workdir = Path(args.out) if keep else Path(tempfile.mkdtemp(prefix="savgs-hil-"))
+    req = HilRequest(scenario=args.scenario, duration_s=inputs.duration_s, bus=args.bus,
+                     exo_angle_deg=inputs.theta_e_offset_deg, artifact_path=args.controller or DEFAULT_OUT,
+                     controller_config=args.controller_config, vehicle_path=args.vehicle, corner=args.corner,
+                     sim_config=args.sim_config, daemon_config=args.daemon_config, bus_config=args.bus_config,
+                     workdir=workdir, seed=args.seed, limits=inputs.limits)
+    try:
+        return run_hil(req)
+    except HilError as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        if not keep:
+            shutil.rmtree(workdir, ignore_errors=True)
 
 
 @dataclasses.dataclass(frozen=True)
