@@ -233,6 +233,9 @@ class HilRequest:
     record: bool = False
     kill_sim_at_s: float | None = None
     restart_sim_at_s: float | None = None
+    # Another program in the simulator's place (fault injection, replay): "{bus_yaml}" in it is
+    # replaced by the run's bus config.
+    sim_cmd_template: tuple[str, ...] | None = None
 
 
 def _cli(*args: str) -> list[str]:
@@ -259,6 +262,8 @@ def run_hil(req: HilRequest) -> HilRun:
                       "--exo-angle-deg", repr(req.exo_angle_deg))
 
     def sim_cmd(out_dir: str) -> list[str]:
+        if req.sim_cmd_template is not None:
+            return [a.replace("{bus_yaml}", str(bus_yaml)) for a in req.sim_cmd_template]
         cmd = _cli("sim", "--config", req.sim_config, "--scenario", req.scenario, "--bus-config", str(bus_yaml),
                    "--duration", repr(req.duration_s), "--out", str(work / out_dir))
         if req.seed is not None:
@@ -277,8 +282,8 @@ def run_hil(req: HilRequest) -> HilRun:
     inner = _read_json(work / "inner.json", "the inner orchestrator's status")
     summary = _read_json(work / "daemon_summary.json", "the daemon summary")
     sim_dir = work / ("sim_restart" if req.restart_sim_at_s is not None else "sim")
-    metrics = {} if req.kill_sim_at_s is not None and req.restart_sim_at_s is None else \
-        _read_json(sim_dir / "metrics.json", "the simulator metrics")
+    plays_sim = req.sim_cmd_template is None and (req.kill_sim_at_s is None or req.restart_sim_at_s is not None)
+    metrics = _read_json(sim_dir / "metrics.json", "the simulator metrics") if plays_sim else {}
     if status != 0 and req.kill_sim_at_s is None:
         raise HilError(f"HIL run failed (exits {inner}); logs in {work}")
     return HilRun(metrics, summary, sim_dir / "groundtruth.npz", record_path, bus, work)

@@ -50,3 +50,13 @@ def firmware_params():
     from firmware_model.step import load_firmware_params
 
     return load_firmware_params(CONFIG / "firmware.yaml")
+
+
+@pytest.fixture(scope="session")
+def artifact_path(artifact, tmp_path_factory):
+    """The session controller as a file (for the daemon process)."""
+    from firmware_model.artifact import write_artifact
+
+    path = tmp_path_factory.mktemp("controller_file") / "controller.json"
+    write_artifact(path, artifact)
+    return path

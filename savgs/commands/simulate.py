@@ -108,8 +108,7 @@ def run_scenario(args: argparse.Namespace) -> ScenarioResult:
         residual = active.energy_residual_rel()
         report["commands_clamped"] = active.clamped_cycles
     elif args.level == "hil":
-        hil_run = _run_hil(args, inputs)
-        truth = GroundTruth.load(hil_run.ground_truth_path)
+        hil_run, truth = _run_hil(args, inputs)
         out, commands = truth.out, truth.omega_cmd_rad_s
         dv = plant.plant_setup(corner, actuator, inputs.limits, locked=False).dv
         wall = hil_run.sim_metrics["duration_s"]
@@ -136,7 +135,7 @@ def run_scenario(args: argparse.Namespace) -> ScenarioResult:
     return ScenarioResult(report, runs)
 
 
-def _run_hil(args: argparse.Namespace, inputs) -> HilRun:
+def _run_hil(args: argparse.Namespace, inputs) -> tuple[HilRun, GroundTruth]:
     keep = args.out is not None
     workdir = Path(args.out) if keep else Path(tempfile.mkdtemp(prefix="savgs-hil-"))
     req = HilRequest(scenario=args.scenario, duration_s=inputs.duration_s, bus=args.bus,
@@ -145,7 +144,8 @@ def _run_hil(args: argparse.Namespace, inputs) -> HilRun:
                      sim_config=args.sim_config, daemon_config=args.daemon_config, bus_config=args.bus_config,
                      workdir=workdir, seed=args.seed, limits=inputs.limits)
     try:
-        return run_hil(req)
+        run = run_hil(req)
+        return run, GroundTruth.load(run.ground_truth_path)
     except HilError as exc:
         raise UserError(str(exc)) from None
     finally:
