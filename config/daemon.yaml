@@ -50,7 +50,8 @@ ecu:
     recover_debounce_cycles: 100   # M: SAFE -> ACTIVE (controller reset) after M valid cycles (100 ms)
     init_debounce_cycles: 10    # I: INIT -> ACTIVE (controller reset) after I valid cycles at start-up (10 ms)
   command:
-    max_sl_speed_radps: 14.35   # 137 rpm max SL output speed (paper Table A.4); also clamped to the DBC range
+    max_sl_speed_radps: 14.346  # 137 rpm = 14.3466 rad/s max SL output speed (Table A.4), rounded down; the
+                                # daemon also rounds it down to the wire resolution and clamps to the DBC range
     exo_angle_deg: 90.0         # exogenous SL angle command theta_SL^(e) sent in SlAngleCmd_rad
     drive_fault_is_invalid: true   # ACT_DRIVE.DriveFault = 1 makes the inputs invalid (zero speed, then SAFE)
   status:

@@ -17,7 +17,7 @@ CLOCK_MONOTONIC and never enter this module.
 
 Command path (belt and braces after the firmware's own limits): the law's SL speed
 command is clamped to the DBC range of ``SlSpeedCmd_radps`` and to
-``command.max_sl_speed_radps`` (137 rpm = 14.35 rad/s, paper Table A.4); every clamp is
+``command.max_sl_speed_radps`` (137 rpm = 14.3466 rad/s, paper Table A.4); every clamp is
 counted and flagged in ``CmdClamped``. A non-finite command or an exception of the law
 is a hard fault (SAFE). ``SlAngleCmd_rad`` carries the exogenous angle (config, or the
 ``exo_angle_deg`` override a scenario runner passes) and ``Mode`` the state.
@@ -96,7 +96,7 @@ class StatusTimingSource(Protocol):
 class CommandConfig:
     """``ecu.command`` section of config/daemon.yaml."""
 
-    max_sl_speed_radps: float = bounded(gt=0, unit="rad/s")   # 137 rpm = 14.35 rad/s (Table A.4)
+    max_sl_speed_radps: float = bounded(gt=0, unit="rad/s")   # 137 rpm = 14.3466 rad/s (Table A.4)
     exo_angle_deg: float = bounded(ge=0, le=180, unit="deg")   # exogenous SL angle command θ_SL^(e)
     drive_fault_is_invalid: bool = True                        # ACT_DRIVE.DriveFault=1 counts as invalid input
 
@@ -139,7 +139,11 @@ class EcuCore:
         self._body, self._wheel, self._act = v[BODY_ACC], v[WHEEL_NODE], v[ACT_DRIVE]
         self._drive_fault_invalid = config.command.drive_fault_is_invalid
         lo, hi = codec.frames[CMD_FRAME].ranges[SIG_SPEED_CMD]
-        self.speed_limit_radps = min(config.command.max_sl_speed_radps, hi, -lo)
+        # The largest wire value not above the limit: cantools rounds to the nearest code, so a
+        # clamp between two codes could otherwise go out on the wire above the limit.
+        scale = codec.database.get_message_by_name(CMD_FRAME).get_signal_by_name(SIG_SPEED_CMD).scale
+        limit = min(config.command.max_sl_speed_radps, hi, -lo)
+        self.speed_limit_radps = math.floor(limit / scale + WIRE_GRID_TOL) * scale
         if self.speed_limit_radps <= 0:
             raise DbcError(f"{codec.source}: {CMD_FRAME}.{SIG_SPEED_CMD} range [{lo}, {hi}] does not contain 0")
         exo_deg = config.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg
@@ -330,6 +334,9 @@ class EcuCore:
             "exo_angle_rad": self.exo_angle_rad,
             **self.validity.counts(),
         }
+
+
+WIRE_GRID_TOL = 1e-9  # a limit that is already a whole number of wire steps stays as it is
 
 
 def _check_inputs(inputs: Mapping[str, InputConfig], codec: Codec, source: str) -> None:

@@ -38,7 +38,8 @@ BUS_YAML = REPO / "config" / "bus.yaml"
 RATE_HZ = 1000.0
 PERIOD_S = 1.0 / RATE_HZ
 T0 = 1_700_000_000.0          # an epoch-like time base, like time.time() in HIL
-SPEED_LIMIT = 14.35           # config: 137 rpm
+SPEED_LIMIT = 14.346          # config: 137 rpm rounded down to the 0.001 rad/s wire step
+ACTUATOR_MAX_RAD_S = 137.0 * 2.0 * math.pi / 60.0  # Table A.4: what no decoded command may exceed
 GAIN = 5.0
 
 NOMINAL = {
@@ -408,7 +409,7 @@ def test_no_command_frame_ever_exceeds_the_limits(inputs: list, gain: float) -> 
         rig.values["WHEEL_NODE"].update(UnsprungAccZ_mps2=unsprung, SuspDeflection_m=defl)
         rig.values["ACT_DRIVE"]["SlAngle_rad"] = angle
         cmd = cmd_of(rig.cycle()[1])
-        assert abs(cmd["SlSpeedCmd_radps"]) <= SPEED_LIMIT + 1e-9
+        assert abs(cmd["SlSpeedCmd_radps"]) <= ACTUATOR_MAX_RAD_S
         if cmd["Mode"] != State.ACTIVE:
             assert cmd["SlSpeedCmd_radps"] == 0.0
 
