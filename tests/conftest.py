@@ -6,11 +6,19 @@ from pathlib import Path
 
 import pytest
 
+from firmware_model import hinf
+from firmware_model.config import load_yaml
+from firmware_model.linear_model import LinearCornerParams
 from firmware_model.vehicle import CornerDesign, VehicleParams, corner_design, load_vehicle
 from sim_bridge.actuator import ActuatorParams, load_actuator
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "config"
+CONTROLLER_YAML = CONFIG / "controller.yaml"
+# The brief's nominal rear corner (50 kg unsprung): the synthesis tests' fixed reference point,
+# independent of the kinematics (the project's own corner is the ``rear`` fixture).
+NOMINAL = LinearCornerParams(sprung_mass_kg=377.6, unsprung_mass_kg=50.0, k_eq_n_m=47000.0, c_eq_n_s_m=3117.0,
+                             tyre_stiffness_n_m=275000.0, tyre_damping_n_s_m=150.0)
 
 
 @pytest.fixture(scope="session")
@@ -60,3 +68,14 @@ def artifact_path(artifact, tmp_path_factory):
     path = tmp_path_factory.mktemp("controller_file") / "controller.json"
     write_artifact(path, artifact)
     return path
+
+
+@pytest.fixture(scope="session")
+def cfg() -> hinf.HinfConfig:
+    return load_yaml(hinf.HinfConfig, CONTROLLER_YAML, "hinf")
+
+
+@pytest.fixture(scope="session")
+def design(cfg: hinf.HinfConfig) -> hinf.HinfDesign:
+    """The H-inf design of the NOMINAL corner (once per session)."""
+    return hinf.synthesise(NOMINAL, cfg)

@@ -12,11 +12,10 @@ import pytest
 from firmware_model import discretise as dz
 from firmware_model import hinf
 from firmware_model.config import ConfigError, build, load_yaml
-from firmware_model.linear_model import LinearCornerParams, StateSpace
+from firmware_model.linear_model import StateSpace
+from tests.conftest import NOMINAL
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "controller.yaml"
-NOMINAL = LinearCornerParams(sprung_mass_kg=377.6, unsprung_mass_kg=50.0, k_eq_n_m=47000.0, c_eq_n_s_m=3117.0,
-                             tyre_stiffness_n_m=275000.0, tyre_damping_n_s_m=150.0)
 
 
 @pytest.fixture(scope="session")

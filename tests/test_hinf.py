@@ -13,23 +13,13 @@ import pytest
 import slycot
 
 from firmware_model import hinf
-from firmware_model.config import load_yaml
-from firmware_model.linear_model import LinearCornerParams, StateSpace, frequency_response
+from firmware_model.linear_model import StateSpace, frequency_response
+from tests.conftest import NOMINAL
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "controller.yaml"
-NOMINAL = LinearCornerParams(sprung_mass_kg=377.6, unsprung_mass_kg=50.0, k_eq_n_m=47000.0, c_eq_n_s_m=3117.0,
-                             tyre_stiffness_n_m=275000.0, tyre_damping_n_s_m=150.0)
 CHECK_OMEGA_RAD_S = 2 * math.pi * np.array([0.05, 0.5, 1.5, 5.0, 12.0, 60.0, 300.0])
 
 
-@pytest.fixture(scope="session")
-def cfg() -> hinf.HinfConfig:
-    return load_yaml(hinf.HinfConfig, CONFIG, "hinf")
-
-
-@pytest.fixture(scope="session")
-def design(cfg: hinf.HinfConfig) -> hinf.HinfDesign:
-    return hinf.synthesise(NOMINAL, cfg)
 
 
 def _with_fraction(cfg: hinf.HinfConfig, fraction: float) -> hinf.HinfConfig:

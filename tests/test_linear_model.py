@@ -27,10 +27,9 @@ from firmware_model.linear_model import (
     frequency_response,
     quarter_car,
 )
+from tests.conftest import NOMINAL
 
 # Nominal rear corner of the brief (DESIGN.md §3): 50 kg unsprung, c_eq = 9940·0.56².
-NOMINAL = LinearCornerParams(sprung_mass_kg=377.6, unsprung_mass_kg=50.0, k_eq_n_m=47000.0, c_eq_n_s_m=3117.0,
-                             tyre_stiffness_n_m=275000.0, tyre_damping_n_s_m=150.0)
 
 
 def test_matrices_are_eq7() -> None:
