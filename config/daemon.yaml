@@ -21,6 +21,13 @@ scheduler:
   # FIFO+pinning+mlockall+gc off+spin p99 80 us at ~18 % CPU.
   wait: timerfd
   spin_margin_us: 200.0         # spin: sleep until this long before the deadline, then spin
+  # Phase alignment (issue 5): deadlines at k * period + phase_us on the CLOCK_REALTIME grid from
+  # the epoch; the simulator samples its sensors at phase 0 of the same grid (sim.yaml
+  # realtime.align_grid_s), so the inputs are phase_us old at wake-up instead of 0..1 period
+  # (free-running: sensor-to-command p50 363-850 us, depending on the start). 300 us leaves the
+  # simulator's sample-to-bus time (wake-up, plant steps, encode, send: p50 ~210 us here) before the
+  # daemon drains the bus; aligned, sensor-to-command p50 is 236-275 us (README). null: free-running.
+  phase_us: 300.0
 
 realtime:
   # Each item degrades to a warning where not permitted (no root / CAP_SYS_NICE / memlock limit).
@@ -64,6 +71,7 @@ timing:                         # daemon/timing.py
   status_window_cycles: 1000    # SAVGS_STATUS timing figures cover the last completed 1 s window
   status_bin_us: 10             # = DBC scale of WakeLateP99_us / SensorToCmdP99_us
   status_max_us: 2550           # = DBC max of WakeLateP99_us / SensorToCmdP99_us
+  trace_cycles: 0               # per-cycle trace of the first N cycles in the histogram file (bench); 0: off
 
 paths:                          # written atomically on exit
   timing_histogram: out/daemon_timing.json

@@ -42,3 +42,8 @@ realtime:
   # Degrades to a warning where not permitted.
   sched_fifo_priority: 70
   cpu_affinity: [0]
+  # Phase alignment (issue 5): virtual time 0, and so every sensor sample instant of a node with
+  # phase_offset_s 0, on a multiple of this grid on CLOCK_REALTIME (from the epoch). The daemon
+  # wakes scheduler.phase_us after it (daemon.yaml). Must be a multiple of the sensor periods;
+  # 0 starts at once (arbitrary phase against the daemon).
+  align_grid_s: 0.001

@@ -10,7 +10,10 @@ udp_multicast: CLOCK_REALTIME), never the time a frame was read — calls
 Per cycle the loop records into ``daemon.timing``: wake lateness and compute time (the
 scheduler), and on cycles where the controller ran, each input's age at use
 (``now_s - frame timestamp``) and sensor-to-command latency (newest used frame's
-timestamp to the ``time.time()`` after the command was sent).
+timestamp to the ``time.time()`` after the command was sent). The run summary also gives
+the loop's CPU use (``cpu_percent``: process CPU time over wall time of the loop, percent
+of one core; issue 5 acceptance) and, with ``scheduler.phase_us``, the phase the
+deadlines were put at on the CLOCK_REALTIME grid (scheduler.py).
 
 The loop never raises: a bus receive or send error is counted; an exception in a cycle
 forces SAFE, is counted, and a zero-speed command is still sent. SIGINT/SIGTERM stop the
@@ -48,7 +51,9 @@ from daemon.scheduler import (
     Scheduler,
     SchedulerConfig,
     StopFlag,
+    grid_deadline_ns,
     make_waiter,
+    realtime_offset_ns,
     timer_slack_ns,
 )
 from daemon.timing import CycleTiming, TimingConfig
@@ -60,6 +65,9 @@ from firmware_model.config import ConfigError, bounded, load_yaml
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "daemon.yaml"
 FACTORY_SEPARATOR = ":"
 FULL_LOAD = 1.0   # worst-case bus load the configured rate may not exceed
+PERCENT = 100.0
+NS_PER_US = 1000
+US_PER_S = 1e6
 
 
 class DaemonError(RuntimeError):
@@ -142,6 +150,18 @@ def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: 
     return load
 
 
+def check_phase(config: DaemonConfig) -> int | None:
+    """``scheduler.phase_us`` in ns, refused unless it lies within one period; None if unset."""
+    phase_us = config.scheduler.phase_us
+    if phase_us is None:
+        return None
+    period_us = US_PER_S / config.rate_hz
+    if not phase_us < period_us:
+        raise DaemonError(f"scheduler.phase_us {phase_us:g} us must be below the period {period_us:g} us "
+                          f"at rate_hz {config.rate_hz:g}")
+    return round(phase_us * NS_PER_US)
+
+
 def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
@@ -166,6 +186,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     codec = load_codec(config.dbc or DEFAULT_DBC_PATH)
     bus_config = load_bus_config(bus_config_path)
     load = check_bus_load(config, bus_config, codec.database)
+    phase_ns = check_phase(config)
     law = control_law_factory(config) if control_law_factory else make_control_law(config, source)
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, law, rate_hz=config.rate_hz, timing=timing, source=source,
@@ -186,17 +207,21 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     bus: can.BusABC | None = None
     counters = _LoopCounters()
     start_ns = time.monotonic_ns()
+    cpu_start_s = time.process_time()
     try:
         bus = open_bus(bus_config)
         period_ns = round(NS_PER_S / config.rate_hz)
         end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
         body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters)
         scheduler = Scheduler(period_ns, waiter, timing)
-        scheduler.run(body, stop, end_ns)
+        first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
+                                                                    period_ns, phase_ns)
+        scheduler.run(body, stop, end_ns, first_ns)
         if not stop.requested:
             stop.request("duration reached")
     finally:
         elapsed_s = (time.monotonic_ns() - start_ns) / NS_PER_S
+        cpu_s = time.process_time() - cpu_start_s
         if bus is not None:
             for msg in core.shutdown(time.time()):
                 _send_quiet(bus, msg, counters)
@@ -211,7 +236,10 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "bus_load_worst_case": load,
         "rate_hz": config.rate_hz,
         "wait": config.scheduler.wait,
+        "phase_us": config.scheduler.phase_us,
         "duration_s": elapsed_s,
+        "cpu_s": cpu_s,
+        "cpu_percent": PERCENT * cpu_s / elapsed_s if elapsed_s > 0 else 0.0,
         "stop_reason": stop.reason,
         "rx_errors": counters.rx_errors,
         "tx_errors": counters.tx_errors,

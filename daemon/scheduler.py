@@ -15,6 +15,14 @@ Wait strategies (``scheduler.wait``):
   the clock. Only allowed with RT priority (SCHED_FIFO/RR): without it a spinning thread is
   preempted at random and p99 goes to tens of ms; refused with ``SchedulerError``.
 
+Optional phase alignment (``scheduler.phase_us``; issue 5 item 4): the deadlines are put
+on the CLOCK_REALTIME grid ``k * period + phase`` counted from the Unix epoch (converted once
+to CLOCK_MONOTONIC with the offset of the two clocks, read where two reads are closest). The
+simulator aligns its sensor sample instants to the same grid at phase 0
+(config/sim.yaml ``realtime.align_grid_s``), so the daemon wakes ``phase_us`` after the
+sensors sampled, as a time-triggered ECU schedule does, instead of at an arbitrary phase
+(up to one period old inputs). ``null``: free-running, first deadline one period after start.
+
 Optional RT setup (``realtime``): SCHED_FIFO priority, CPU affinity, mlockall
 (MCL_CURRENT|MCL_FUTURE via ctypes), gc.freeze()/gc.disable(). Each step that is not
 permitted becomes a warning in the report, never an error. The report says what is in
@@ -53,6 +61,7 @@ MCL_FUTURE = 2
 TIMERFD_READ_BYTES = 8      # a timerfd read returns one uint64 expiration count
 SCHED_FIFO_PRIORITY_MAX = 99   # Linux SCHED_FIFO priorities are 1..99
 REALTIME_FLAG = Path("/sys/kernel/realtime")
+CLOCK_OFFSET_SAMPLES = 5       # (monotonic, realtime, monotonic) reads when pinning the clock offset
 PREEMPT_RT_MARK = "PREEMPT_RT"
 
 WaitStrategy = Literal["sleep", "timerfd", "spin"]
@@ -71,6 +80,8 @@ class SchedulerConfig:
 
     wait: WaitStrategy = "timerfd"
     spin_margin_us: float = bounded(gt=0, unit="us", default=200.0)
+    # Deadlines at k * period + phase_us on the CLOCK_REALTIME grid (module docstring); None: free-running.
+    phase_us: float | None = bounded(ge=0, unit="us", default=None)
 
 
 @dataclass(frozen=True)
@@ -138,6 +149,28 @@ def next_deadline(deadline_ns: int, period_ns: int, now_ns: int) -> tuple[int, i
     if now_ns > deadline_ns + period_ns:
         k = -(-(now_ns - deadline_ns) // period_ns)   # ceil
     return deadline_ns + k * period_ns, k - 1
+
+
+def realtime_offset_ns(samples: int = CLOCK_OFFSET_SAMPLES) -> int:
+    """CLOCK_REALTIME minus CLOCK_MONOTONIC (ns), read where two monotonic reads are closest
+    around the realtime one. Both clocks are slewed alike by NTP; only a clock step moves it."""
+    best_gap, offset = None, 0
+    for _ in range(samples):
+        m0 = time.monotonic_ns()
+        wall = time.time_ns()
+        m1 = time.monotonic_ns()
+        if best_gap is None or m1 - m0 < best_gap:
+            best_gap, offset = m1 - m0, wall - (m0 + m1) // 2
+    return offset
+
+
+def grid_deadline_ns(now_ns: int, offset_ns: int, period_ns: int, phase_ns: int) -> int:
+    """The first monotonic deadline not before ``now_ns`` whose realtime (``+ offset_ns``) is
+    ``k * period_ns + phase_ns`` from the epoch (``0 <= phase_ns < period_ns``)."""
+    if not 0 <= phase_ns < period_ns:
+        raise SchedulerError(f"phase {phase_ns} ns must be in [0, period {period_ns} ns)")
+    k = -(-(now_ns + offset_ns - phase_ns) // period_ns)   # ceil
+    return k * period_ns + phase_ns - offset_ns
 
 
 class Waiter(Protocol):

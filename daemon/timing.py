@@ -19,6 +19,10 @@ Conventions:
 - A *miss* is a wake-up later than ``miss_threshold_us``; ``miss_per_million`` is misses
   per million wake-ups. Skipped deadlines (the scheduler skips after an overrun, never
   catches up) are counted separately in ``skipped``.
+- Optional per-cycle trace (``trace_cycles`` > 0, for ``savgs bench timing``'s latency-over-time
+  plot): the first ``trace_cycles`` cycles' deadline index (cycles + skipped deadlines before
+  it), wake lateness and sensor-to-command latency (``TRACE_NONE`` where the controller did not
+  run), in arrays preallocated at start; a store per cycle, nothing grows.
 """
 
 from __future__ import annotations
@@ -41,6 +45,9 @@ PER_MILLION = 1e6
 P50, P99, P999 = 0.50, 0.99, 0.999
 # array typecode of a 64-bit unsigned counter.
 COUNT_TYPECODE = "Q"
+# array typecode of a signed 64-bit trace value (ns, or TRACE_NONE).
+TRACE_TYPECODE = "q"
+TRACE_NONE = -1   # trace value of a cycle that recorded no sensor-to-command latency
 
 
 @dataclass(frozen=True)
@@ -53,6 +60,7 @@ class TimingConfig:
     status_window_cycles: int = bounded(gt=0, default=1000)  # cycles per status-summary window
     status_bin_us: int = bounded(gt=0, unit="us", default=10)     # window histogram bin (DBC scale)
     status_max_us: int = bounded(gt=0, unit="us", default=2550)   # window histogram range (DBC max)
+    trace_cycles: int = bounded(ge=0, default=0)   # per-cycle trace of the first N cycles; 0: off
 
     def __post_init__(self) -> None:
         if self.histogram_max_us % self.bin_us:
@@ -84,6 +92,24 @@ class Histogram:
         self.sum_ns = 0
         self.max_ns = 0
         self.min_ns = 0
+
+    @classmethod
+    def from_counts(cls, name: str, bin_us: int, counts: Sequence[int], *, max_ns: int, min_ns: int = 0,
+                    sum_ns: int = 0) -> Histogram:
+        """A histogram from counts taken elsewhere (e.g. cyclictest's ``-h`` output): ``counts``
+        are the regular bins followed by the overflow bin, ``max_ns`` the exact maximum; the
+        percentiles are then computed exactly as for recorded samples."""
+        if len(counts) < 2:
+            raise ValueError(f"histogram {name}: need at least one bin and the overflow bin")
+        h = cls(name, bin_us, (len(counts) - 1) * bin_us)
+        for idx, n in enumerate(counts):
+            if n < 0:
+                raise ValueError(f"histogram {name}: negative count {n} in bin {idx}")
+            h._counts[idx] = n
+        h.count = sum(counts)
+        h.overflow = counts[-1]
+        h.max_ns, h.min_ns, h.sum_ns = max_ns, min_ns, sum_ns
+        return h
 
     @property
     def n_bins(self) -> int:
@@ -188,9 +214,17 @@ class CycleTiming:
         self.overruns = 0
         self.skipped = 0
         self.status = NO_STATUS_TIMING
+        self._trace_n = config.trace_cycles
+        self._trace_deadline = array(TRACE_TYPECODE, bytes(array(TRACE_TYPECODE).itemsize * self._trace_n))
+        self._trace_wake = array(TRACE_TYPECODE, bytes(array(TRACE_TYPECODE).itemsize * self._trace_n))
+        self._trace_s2c = array(TRACE_TYPECODE, [TRACE_NONE]) * self._trace_n
 
     def record_wake(self, lateness_ns: int) -> None:
         """Wake-up time minus the absolute deadline it waited for."""
+        i = self.cycles
+        if i < self._trace_n:
+            self._trace_deadline[i] = i + self.skipped
+            self._trace_wake[i] = lateness_ns
         self.wake_late.record_ns(lateness_ns)
         self._win_wake.record_ns(lateness_ns)
         if lateness_ns > self._miss_threshold_ns:
@@ -202,6 +236,8 @@ class CycleTiming:
 
     def record_sensor_to_cmd(self, latency_ns: int) -> None:
         """Newest used sensor frame's bus timestamp to the command send time."""
+        if self.cycles < self._trace_n:
+            self._trace_s2c[self.cycles] = latency_ns
         self.sensor_to_cmd.record_ns(latency_ns)
         self._win_s2c.record_ns(latency_ns)
 
@@ -253,10 +289,21 @@ class CycleTiming:
             "skipped": self.skipped,
         }
 
+    def trace(self) -> dict[str, list[int]]:
+        """The per-cycle trace so far (empty lists when ``trace_cycles`` is 0): ``deadline_index``
+        (deadlines since the first, skipped ones counted), ``wake_late_ns``,
+        ``sensor_to_command_ns`` (``TRACE_NONE`` where the controller did not run)."""
+        n = min(self.cycles, self._trace_n)
+        return {"deadline_index": self._trace_deadline[:n].tolist(), "wake_late_ns": self._trace_wake[:n].tolist(),
+                "sensor_to_command_ns": self._trace_s2c[:n].tolist()}
+
     def to_json(self) -> dict[str, Any]:
-        """Everything: the summary plus every full histogram."""
+        """Everything: the summary plus every full histogram (and the trace, if kept)."""
         hists = (self.wake_late, self.compute, self.sensor_to_cmd, *self.input_age)
-        return {**self.summary(), "histograms": {h.name: h.to_json() for h in hists}}
+        out = {**self.summary(), "histograms": {h.name: h.to_json() for h in hists}}
+        if self._trace_n:
+            out["trace"] = self.trace()
+        return out
 
     def dump(self, path: str | Path) -> None:
         """Write ``to_json()`` atomically (firmware_model.atomic)."""

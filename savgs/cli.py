@@ -26,6 +26,9 @@ COMMANDS = (
     "savgs.commands.tables",
     "savgs.commands.sweep",
     "savgs.commands.daemon",
+    "savgs.commands.bench",
+    "savgs.commands.record",
+    "savgs.commands.replay",
 )
 
 

@@ -108,11 +108,13 @@ def launch(plan: HilPlan, *, isolated: bool) -> int:
     cmd = [sys.executable, "-m", "savgs.hil", str(plan_path)]
     if isolated:
         cmd = namespace_prefix() + cmd
+    proc = subprocess.Popen(cmd)
     try:
-        proc = subprocess.run(cmd, timeout=plan.timeout_s + STARTUP_GRACE_S + STOP_GRACE_S, check=False)
+        return proc.wait(timeout=plan.timeout_s + STARTUP_GRACE_S + STOP_GRACE_S)
     except subprocess.TimeoutExpired:
         raise HilError(f"HIL run did not finish within {plan.timeout_s:.0f} s (+ grace)") from None
-    return proc.returncode
+    finally:  # also on Ctrl-C/SIGTERM: SIGTERM lets the inner orchestrator stop and reap both processes
+        _stop(proc)
 
 
 # ----------------------------------------------------------------------------- inner side
@@ -188,14 +190,22 @@ def run_plan(plan: HilPlan) -> int:
     return 0 if status["daemon_exit"] == 0 and status["sim_exit"] in (0, None) else 1
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
+    signal.signal(signal.SIGTERM, _interrupt)   # the launcher's SIGTERM runs run_plan's finally (reaps both)
     plan = HilPlan(**json.loads(Path(args[0]).read_text()))
     try:
         return run_plan(plan)
     except (HilError, subprocess.CalledProcessError, OSError) as exc:
         print(f"savgs hil: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("savgs hil: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

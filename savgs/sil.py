@@ -43,8 +43,9 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
 
 
 def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: FirmwareController,
-            exo_angle_deg: float) -> SilResult:
-    """Run ``node``'s scenario to its end with the ECU cycle in the loop."""
+            exo_angle_deg: float, listener: can.Listener | None = None) -> SilResult:
+    """Run ``node``'s scenario to its end with the ECU cycle in the loop. ``listener`` (e.g. a
+    ``can.Logger``: ``savgs record --sil``) is given every frame put on the bus, in bus order."""
     ecu = EcuCore(daemon_cfg.ecu, codec, law, rate_hz=daemon_cfg.rate_hz, exo_angle_deg=exo_angle_deg)
     channel = f"savgs-sil-{uuid.uuid4().hex}"  # private channel: runs in one process never meet
     options = {"interface": "virtual", "channel": channel, "preserve_timestamps": True,
@@ -59,9 +60,13 @@ def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: Firmware
             for frame in node.advance(now_s, _drain(sim_bus)):
                 sim_bus.send(frame)
                 to_ecu += 1
+                if listener is not None:
+                    listener.on_message_received(frame)
             for frame in ecu.cycle(now_s, _drain(ecu_bus)):
                 ecu_bus.send(frame)
                 to_sim += 1
+                if listener is not None:
+                    listener.on_message_received(frame)
             k += 1
         node.advance(end_s, _drain(sim_bus))
         wall = time.perf_counter() - t0

@@ -49,7 +49,10 @@ the run start; plant step k starts at t_k = k dt):
 ``time.monotonic``; when late it integrates several steps to catch up — the plant keeps real
 time, never runs ahead of it by more than the step in progress), stamps sent frames with the
 real send time (``time.time()``, the timebase of socketcan and udp_multicast receive
-timestamps) and maps received timestamps back to virtual time. ``open_bus`` builds the
+timestamps) and maps received timestamps back to virtual time. With ``realtime.align_grid_s``
+> 0 it starts virtual time 0 on a multiple of that grid on CLOCK_REALTIME (from the epoch),
+so the sensors sample on the same wall-clock grid the daemon's ``scheduler.phase_us`` is
+counted from (issue 5: phase alignment, as a time-triggered ECU schedule). ``open_bus`` builds the
 python-can bus from ``config/bus.yaml`` (the daemon has its own; they meet only on the bus).
 """
 
@@ -98,6 +101,7 @@ PERCENT = 100.0
 PERCENTILES = {"p50": 50.0, "p99": 99.0, "p999": 99.9}
 CLOCK_OFFSET_SAMPLES = 5  # reads of (monotonic, time, monotonic) to pin the clock offset
 PR_SET_TIMERSLACK = 29  # prctl(2) option (linux/prctl.h)
+NS_PER_S = 1_000_000_000
 
 DEFAULT_SIM_CONFIG = Path(__file__).resolve().parent.parent / "config" / "sim.yaml"
 DEFAULT_BUS_CONFIG = Path(__file__).resolve().parent.parent / "config" / "bus.yaml"
@@ -151,6 +155,7 @@ class RealtimeParams:
     gc_freeze: bool
     sched_fifo_priority: int = bounded(ge=0, le=99, default=0)  # 0 = leave the default scheduler
     cpu_affinity: tuple[int, ...] = ()                           # () = leave the affinity alone
+    align_grid_s: float = bounded(ge=0.0, unit="s", default=0.0)  # virtual 0 on this CLOCK_REALTIME grid; 0 = off
 
 
 @dataclasses.dataclass(frozen=True)
@@ -644,6 +649,17 @@ def _clock_offset_s() -> float:
     return offset
 
 
+def _grid_start_mono_s(earliest_mono_s: float, grid_s: float) -> float:
+    """The first monotonic instant not before ``earliest_mono_s`` that lies on a multiple of
+    ``grid_s`` from the epoch on CLOCK_REALTIME (integer ns: epoch seconds as floats resolve
+    only ~0.24 µs)."""
+    grid_ns = round(grid_s * NS_PER_S)
+    offset_ns = round(_clock_offset_s() * NS_PER_S)
+    wall_ns = round(earliest_mono_s * NS_PER_S) + offset_ns
+    aligned_wall_ns = -(-wall_ns // grid_ns) * grid_ns
+    return (aligned_wall_ns - offset_ns) / NS_PER_S
+
+
 def _apply_scheduling(params: RealtimeParams) -> None:
     """SCHED_FIFO and CPU pinning where permitted; a warning (never a failure) where not."""
     if params.cpu_affinity:
@@ -735,6 +751,8 @@ def run_realtime(node: SimNode, bus: can.BusABC, duration_s: float, params: Real
     start_v = node.until_s
     end_v = min(start_v + duration_s, node.end_time_s)
     t0_mono = time.monotonic() - start_v
+    if params.align_grid_s > 0.0:  # virtual 0 on the wall-clock grid (sensor instants on it too)
+        t0_mono = _grid_start_mono_s(t0_mono, params.align_grid_s)
     epoch_of_v0 = t0_mono + _clock_offset_s()
     wall_start = time.monotonic()
     cpu_start = time.process_time()
@@ -771,7 +789,7 @@ def run_realtime(node: SimNode, bus: can.BusABC, duration_s: float, params: Real
     report["realtime_factor"] = (node.until_s - start_v) / wall_s if wall_s > 0.0 else None
     report["timing"] = {"wakeups": len(wake_late), "wake_late_us": _percentiles_us(wake_late),
                         "frame_send_late_us": _percentiles_us(send_late), "max_catch_up_steps": max_catch_up,
-                        "send_errors": send_errors, "wall_s": wall_s,
+                        "send_errors": send_errors, "wall_s": wall_s, "align_grid_s": params.align_grid_s,
                         "cpu_percent": PERCENT * cpu_s / wall_s if wall_s > 0.0 else None, "stopped_by": stopped_by}
     report["bus"] = {"class": type(bus).__name__, "channel_info": str(bus.channel_info), **(bus_info or {})}
     if out_dir is not None:

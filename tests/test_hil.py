@@ -103,14 +103,16 @@ def test_bad_frames_are_never_used(tmp_path, artifact_path, fault):
     assert any(c[1] == "ACTIVE" and c[2] != 0.0 for c in before), "never ACTIVE before the fault"
     window = [c for c in cmds if bad_t[0] + 5 * CYCLE_S <= c[0] <= bad_t[-1]]
     assert window and all(c[2] == 0.0 and c[1] in ("DEGRADED", "SAFE") for c in window)
-    # the commands next to the first bad frame change no faster than before it (a used
-    # out-of-range acceleration would kick the command through the controller's feedthrough)
-    steps_before = [abs(b[2] - a[2]) for a, b in itertools.pairwise(before[-200:])]
-    around = [c for c in cmds if bad_t[0] - 2 * CYCLE_S <= c[0] <= bad_t[0] + 5 * CYCLE_S]
-    steps_around = [abs(b[2] - a[2]) for a, b in itertools.pairwise(around) if b[2] != 0.0]
-    print(f"{fault}: command step before <= {max(steps_before):.4f} rad/s, around the first bad frame "
-          f"<= {max(steps_around, default=0.0):.4f} rad/s")
-    assert max(steps_around, default=0.0) <= 2 * max(steps_before) + 2e-3
+    if fault == "range":
+        # a used out-of-range acceleration (65.5 against 1.0 m/s²) would kick the command through
+        # the controller's feedthrough: next to the first bad frame it changes no faster than before
+        # (a flipped CRC bit or a repeated counter carries the same value, so the wire cannot tell)
+        steps_before = [abs(b[2] - a[2]) for a, b in itertools.pairwise(before[-200:])]
+        around = [c for c in cmds if bad_t[0] - 2 * CYCLE_S <= c[0] <= bad_t[0] + 5 * CYCLE_S]
+        steps_around = [abs(b[2] - a[2]) for a, b in itertools.pairwise(around) if b[2] != 0.0]
+        print(f"range: command step before <= {max(steps_before):.4f} rad/s, around the first bad frame "
+              f"<= {max(steps_around, default=0.0):.4f} rad/s")
+        assert max(steps_around, default=0.0) <= 2 * max(steps_before) + 2e-3
     counts = run.daemon_summary["ecu"]["inputs"]["BODY_ACC"]
     assert counts[{"crc": "crc", "counter": "counter", "range": "range"}[fault]] > 0
     assert run.daemon_summary["ecu"]["internal_faults"] == 0

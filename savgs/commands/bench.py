@@ -1,0 +1,97 @@
+"""``savgs bench timing``: daemon timing against cyclictest in the same run (DESIGN.md §8, issue 5).
+
+One job: parse the command line into a ``savgs.timing_bench.BenchRequest``, run it, and print
+either a short table or, with ``--json``, the one JSON object of DESIGN.md §8 (``rate_hz``,
+``cycles``, ``wake_late_us``, ``miss_per_million``, ``sensor_to_command_us``, ``cpu_percent``,
+``baseline``, ``ratio_p99``, plus ``acceptance``, ``daemon``, ``sim``, ``bench``). A refused
+request (bus load > 100 %, spin without RT priority, bad phase, ...) is one line, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from savgs.cli import UserError, emit_json
+from savgs.timing_bench import (
+    DEFAULT_BUS_CONFIG,
+    DEFAULT_DAEMON_CONFIG,
+    DEFAULT_DURATION_S,
+    DEFAULT_OUT_DIR,
+    DEFAULT_RATE_HZ,
+    DEFAULT_SIM_CONFIG,
+    BenchError,
+    BenchRequest,
+    run_bench,
+)
+
+WAITS = ("sleep", "timerfd", "spin")
+BUSES = ("isolated", "vcan0", "auto")
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("bench", help="benchmarks (timing)", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="bench", required=True, metavar="BENCH")
+    t = sub.add_parser("timing", help="daemon wake-up lateness, sensor-to-command and CPU vs cyclictest",
+                       description=__doc__.splitlines()[0])
+    t.add_argument("--rate-hz", type=float, default=DEFAULT_RATE_HZ, metavar="R",
+                   help=f"daemon and cyclictest rate (default {DEFAULT_RATE_HZ:g})")
+    t.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
+                   help=f"seconds of each measurement (default {DEFAULT_DURATION_S:g}; cyclictest rounds up)")
+    t.add_argument("--load", action="store_true", help="a busy-loop process per CPU during both measurements")
+    t.add_argument("--out", default=str(DEFAULT_OUT_DIR), metavar="DIR",
+                   help=f"report, histograms, plots and per-rate configs (default {DEFAULT_OUT_DIR})")
+    t.add_argument("--wait", choices=WAITS, help="override the daemon's scheduler.wait")
+    t.add_argument("--rt-priority", type=int, metavar="P",
+                   help="override the daemon's realtime.sched_fifo_priority (0: none); cyclictest uses it too")
+    phase = t.add_mutually_exclusive_group()
+    phase.add_argument("--phase-us", type=float, metavar="US",
+                       help="override the daemon's scheduler.phase_us (wake-up after the sensors' grid)")
+    phase.add_argument("--free-running", action="store_true",
+                       help="no phase alignment: daemon and sensors at an arbitrary phase")
+    t.add_argument("--bus", choices=BUSES, default="isolated", help="HIL bus (default isolated)")
+    t.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), metavar="PATH")
+    t.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), metavar="PATH")
+    t.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), metavar="PATH")
+    t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    t.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    t.set_defaults(func=run)
+
+
+def _fmt(d: dict[str, float]) -> str:
+    return " / ".join(f"{d[k]:.0f}" for k in ("p50", "p99", "p999", "max"))
+
+
+def print_table(r: dict[str, Any]) -> None:
+    b = r["baseline"]
+    print(f"timing at {r['rate_hz']:g} Hz, {r['bench']['duration_s']:g} s each, {r['bench']['order']}"
+          f"{', under load' if r['bench']['load'] else ''}; phase {r['bench']['phase_us']} us")
+    print(f"{'':28s}{'daemon':>28s}{'cyclictest':>28s}")
+    print(f"{'cycles':28s}{r['cycles']:>28d}{b['cycles']:>28d}")
+    print(f"{'wake late p50/p99/p999/max':28s}{_fmt(r['wake_late_us']):>28s}{_fmt(b['wake_late_us']):>28s}")
+    print(f"{'misses > 500 us per million':28s}{r['miss_per_million']:>28.0f}{b['miss_per_million']:>28.0f}")
+    print(f"{'cpu % of a core':28s}{r['cpu_percent']:>28.1f}{b['cpu_percent']:>28.1f}")
+    print(f"{'sensor-to-command us':28s}{_fmt(r['sensor_to_command_us']):>28s}")
+    ratio = r["ratio_p99"]
+    print(f"ratio p99 {ratio:.2f}" if ratio is not None else "ratio p99 -")
+    for name, v in r["acceptance"].items():
+        print(f"  {name:26s} {v['value']:10.1f}  limit {v['limit']:10.1f} ({v['what']}): "
+              f"{'PASS' if v['pass'] else 'FAIL'}")
+    print(f"bench wall time {r['bench']['wall_s']:.0f} s; files in {r['bench']['files_dir']}/..")
+
+
+def run(args: argparse.Namespace) -> int:
+    req = BenchRequest(rate_hz=args.rate_hz, duration_s=args.duration, load=args.load, out_dir=Path(args.out),
+                       wait=args.wait, rt_priority=args.rt_priority, phase_us=args.phase_us,
+                       free_running=args.free_running, bus=args.bus, daemon_config=Path(args.daemon_config),
+                       sim_config=Path(args.sim_config), bus_config=Path(args.bus_config), plots=not args.no_plots)
+    try:
+        report = run_bench(req)
+    except BenchError as exc:
+        raise UserError(str(exc)) from None
+    if args.json:
+        emit_json(report)
+    else:
+        print_table(report)
+    return 0

@@ -1,0 +1,369 @@
+"""Issue 5 items 3-4, what tests/test_daemon_timing.py does not already cover: histogram
+percentiles against numpy on random data, skip-and-count and the per-cycle trace under a
+fake clock, the status frame carrying the summary of a run (real CycleTiming behind the
+real EcuCore, decoded from the wire), phase alignment maths, cyclictest output parsing on a
+canned sample, the bench's refusals before anything starts, the 2 kHz DBC copy, and one short
+real ``savgs bench timing`` run producing a well-formed report. No wall-clock asserts."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from daemon.ecu import ControlInputs, EcuCore
+from daemon.main import DaemonError, check_phase, load_daemon_config
+from daemon.scheduler import Scheduler, StopFlag, grid_deadline_ns, realtime_offset_ns
+from daemon.timing import TRACE_NONE, CycleTiming, Histogram, TimingConfig
+from dbc.busload import LOAD_LIMIT, bus_load
+from dbc.codec import load_codec, next_counter
+from savgs import cli, timing_bench
+from savgs.timing_bench import BenchError, BenchRequest, parse_cyclictest, preflight, write_rate_dbc
+from sim_bridge import node as sim_node
+from tests.conftest import CONFIG, REPO
+
+US = 1000                 # ns per µs
+PERIOD_NS = 1_000_000
+T0_S = 1_700_000_000.0    # epoch-like wall time of the fake run
+QUANTILES = (0.5, 0.99, 0.999)
+DAEMON_YAML = CONFIG / "daemon.yaml"
+
+
+def timing_config(**overrides: int | float) -> TimingConfig:
+    params = {"histogram_max_us": 2000, "bin_us": 1, "miss_threshold_us": 500.0, "status_window_cycles": 100,
+              "status_bin_us": 10, "status_max_us": 2550, **overrides}
+    return TimingConfig(**params)
+
+
+# ----------------------------------------------------------------------------- histogram maths
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_percentiles_match_numpy_nearest_rank_on_random_data(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    # heavy-tailed like wake-up lateness: lognormal around 25 µs, a few ms-long stalls
+    values_ns = np.concatenate([rng.lognormal(math.log(25e3), 0.6, 20_000),
+                                rng.uniform(0.5e6, 1.9e6, 40)]).astype(np.int64)
+    rng.shuffle(values_ns)
+    h = Histogram("x", bin_us=1, max_us=2000)
+    for v in values_ns:
+        h.record_ns(int(v))
+    truncated_us = values_ns // US
+    for q in QUANTILES:
+        expected = np.percentile(truncated_us, 100 * q, method="inverted_cdf")
+        assert h.percentile_us(q) == expected, q
+    assert h.stats()["max"] == pytest.approx(values_ns.max() / US)
+    assert h.stats()["mean"] == pytest.approx(values_ns.mean() / US)
+
+
+def test_histogram_from_counts_gives_the_same_percentiles_as_recording() -> None:
+    rng = np.random.default_rng(7)
+    values_ns = rng.integers(0, 150_000, size=3000)
+    recorded = Histogram("r", bin_us=1, max_us=100)          # a third of the samples overflow
+    for v in values_ns:
+        recorded.record_ns(int(v))
+    rebuilt = Histogram.from_counts("c", 1, list(recorded.counts()), max_ns=recorded.max_ns)
+    assert rebuilt.overflow == recorded.overflow > 0 and rebuilt.count == recorded.count
+    for q in (*QUANTILES, 1.0):
+        assert rebuilt.percentile_us(q) == recorded.percentile_us(q)
+    with pytest.raises(ValueError, match="negative"):
+        Histogram.from_counts("bad", 1, [1, -1, 0], max_ns=0)
+
+
+# ----------------------------------------------------------------------------- scheduler under a fake clock
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now_ns = 0
+
+    def __call__(self) -> int:
+        return self.now_ns
+
+
+class RandomWaiter:
+    """Wakes at the deadline plus a random lateness (never early)."""
+
+    def __init__(self, clock: FakeClock, rng: np.random.Generator, stall_every: int = 97) -> None:
+        self.clock, self.rng, self.deadlines, self.stall_every = clock, rng, [], stall_every
+
+    def wait_until(self, deadline_ns: int) -> None:
+        self.deadlines.append(deadline_ns)
+        late = int(self.rng.integers(5 * US, 80 * US))
+        if len(self.deadlines) % self.stall_every == 0:
+            late += int(self.rng.integers(1, 5)) * PERIOD_NS      # a stall of several periods
+        self.clock.now_ns = max(self.clock.now_ns, deadline_ns) + late
+
+    def close(self) -> None:
+        pass
+
+
+def test_skip_and_count_under_random_stalls_keeps_the_grid_and_the_trace() -> None:
+    clock, rng = FakeClock(), np.random.default_rng(3)
+    waiter = RandomWaiter(clock, rng)
+    timing = CycleTiming(timing_config(trace_cycles=10_000), ())
+    calls: list[int] = []
+
+    def body() -> None:
+        calls.append(clock.now_ns)
+        clock.now_ns += int(rng.integers(50 * US, 200 * US))
+
+    end_ns = 2000 * PERIOD_NS
+    n = Scheduler(PERIOD_NS, waiter, timing, clock_ns=clock).run(body, StopFlag(), end_ns=end_ns,
+                                                                 first_deadline_ns=PERIOD_NS)
+    deadlines = np.array(waiter.deadlines)
+    assert n == len(calls) == len(deadlines) == timing.cycles
+    assert np.all(deadlines % PERIOD_NS == 0) and np.all(np.diff(deadlines) >= PERIOD_NS)   # on the grid
+    assert all(c >= d for c, d in zip(calls, deadlines, strict=True))                        # never early
+    assert timing.skipped > 0 and timing.overruns > 0
+    assert n + timing.skipped == deadlines[-1] // PERIOD_NS                                  # every deadline
+    trace = timing.trace()
+    assert trace["deadline_index"] == [int(d // PERIOD_NS) - 1 for d in deadlines]
+    assert trace["wake_late_ns"] == [c - d for c, d in zip(calls, deadlines, strict=True)]
+    assert set(trace["sensor_to_command_ns"]) == {TRACE_NONE}                                # none recorded
+    assert timing.misses == sum(1 for c, d in zip(calls, deadlines, strict=True) if c - d > 500 * US)
+
+
+def test_trace_is_bounded_and_off_by_default() -> None:
+    off = CycleTiming(timing_config(), ())
+    on = CycleTiming(timing_config(trace_cycles=3), ())
+    for t in (off, on):
+        for k in range(5):
+            t.record_wake(k * US)
+            if k % 2:
+                t.record_sensor_to_cmd(100 * US)
+            t.end_cycle()
+    assert off.trace() == {"deadline_index": [], "wake_late_ns": [], "sensor_to_command_ns": []}
+    assert "trace" not in off.to_json()
+    assert on.trace() == {"deadline_index": [0, 1, 2], "wake_late_ns": [0, US, 2 * US],
+                          "sensor_to_command_ns": [TRACE_NONE, 100 * US, TRACE_NONE]}
+
+
+# ----------------------------------------------------------------------------- status frame after a run
+
+
+class HoldLaw:
+    rate_hz = 1000.0
+
+    def reset(self, inputs: ControlInputs, exo_angle_rad: float) -> None:
+        pass
+
+    def step(self, inputs: ControlInputs, exo_angle_rad: float) -> float:
+        return 0.5
+
+
+SENSOR_VALUES = {
+    "BODY_ACC": {"SprungAccZ_mps2": 0.1},
+    "WHEEL_NODE": {"UnsprungAccZ_mps2": 0.2, "SuspDeflection_m": 0.001},
+    "ACT_DRIVE": {"DriveEnabled": 1, "TorqueLimited": 0, "PowerLimited": 0, "SpeedLimited": 0, "SlAngle_rad": 1.5,
+                  "SlSpeed_radps": 0.0, "OverTemp": 0, "DriveFault": 0},
+}
+
+
+def test_status_frame_carries_the_timing_summary_of_the_run() -> None:
+    """Scheduler + CycleTiming (fake clock, random lateness) behind the real EcuCore: the
+    SAVGS_STATUS frames on the wire carry the last completed window's p99/max/overruns."""
+    codec = load_codec()
+    config = load_daemon_config(DAEMON_YAML)
+    window = 100
+    timing = CycleTiming(timing_config(status_window_cycles=window), tuple(config.ecu.inputs))
+    core = EcuCore(config.ecu, codec, HoldLaw(), rate_hz=1000.0, timing=timing)
+    clock, rng = FakeClock(), np.random.default_rng(11)
+    counters = dict.fromkeys(SENSOR_VALUES, 0)
+    statuses: list[tuple[int, dict]] = []
+    published: list = []
+    sensor_phase_ns = 300 * US
+
+    def body() -> None:
+        now_s = T0_S + clock.now_ns / 1e9
+        frames = []
+        for name, values in SENSOR_VALUES.items():      # sampled one period ago at the sensor phase
+            frames.append(codec.encode(name, values, counters[name], now_s - (PERIOD_NS - sensor_phase_ns) / 1e9))
+            counters[name] = next_counter(counters[name])
+        out = core.cycle(now_s, frames)
+        clock.now_ns += int(rng.integers(30 * US, 90 * US))       # compute and send
+        if core.stepped:
+            timing.record_sensor_to_cmd(round((T0_S + clock.now_ns / 1e9 - core.newest_input_timestamp_s) * 1e9))
+        for msg in out[1:]:
+            statuses.append((timing.cycles, codec.decode(msg).signals))
+            published.append(timing.status)
+
+    Scheduler(PERIOD_NS, RandomWaiter(clock, rng, stall_every=61), timing, clock_ns=clock).run(
+        body, StopFlag(), end_ns=3 * window * PERIOD_NS + PERIOD_NS // 2, first_deadline_ns=PERIOD_NS)
+    assert timing.cycles >= 2 * window and timing.overruns > 0
+    message = codec.database.get_message_by_name("SAVGS_STATUS")
+    scale = {s.name: s.scale for s in message.signals}
+    later = [(st, pub) for (k, st), pub in zip(statuses, published, strict=True) if k >= 2 * window]
+    assert later, "no status frame after the second window closed"
+    for st, pub in later:
+        assert pub.wake_late_p99_us > 0 and pub.sensor_to_cmd_p99_us > 0
+        assert st["WakeLateP99_us"] == pytest.approx(pub.wake_late_p99_us, abs=scale["WakeLateP99_us"] / 2)
+        assert st["WakeLateMax_us"] == pytest.approx(pub.wake_late_max_us, abs=scale["WakeLateMax_us"] / 2)
+        assert st["SensorToCmdP99_us"] == pytest.approx(pub.sensor_to_cmd_p99_us, abs=scale["SensorToCmdP99_us"] / 2)
+        assert st["OverrunCount"] == pub.overrun_count
+    # sensors sampled 0.7 ms before the cycle plus 30-90 µs compute: the window p99 says so
+    assert 700 <= later[-1][1].sensor_to_cmd_p99_us <= 800
+
+
+# ----------------------------------------------------------------------------- phase alignment
+
+
+@pytest.mark.parametrize("offset_ns", [0, 1_699_999_999_123_456_789, 7])
+def test_grid_deadline_is_on_the_realtime_grid_at_the_phase(offset_ns: int) -> None:
+    period, phase = PERIOD_NS, 300 * US
+    for now in (0, 12_345, 999_999_999, 5 * period + phase - offset_ns % period):
+        d = grid_deadline_ns(now, offset_ns, period, phase)
+        assert d >= now and d - now < period
+        assert (d + offset_ns) % period == phase
+
+
+def test_phase_must_lie_within_the_period(tmp_path: Path) -> None:
+    data = yaml.safe_load(DAEMON_YAML.read_text())
+    data["rate_hz"] = 2000.0
+    data["scheduler"]["phase_us"] = 600.0
+    path = tmp_path / "daemon.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(DaemonError, match="below the period 500 us"):
+        check_phase(load_daemon_config(path))
+    data["scheduler"]["phase_us"] = None
+    path.write_text(yaml.safe_dump(data))
+    assert check_phase(load_daemon_config(path)) is None
+
+
+def test_simulator_start_lands_on_the_wall_clock_grid() -> None:
+    grid_s = 1e-3
+    mono_s = 1234.5678901
+    start = sim_node._grid_start_mono_s(mono_s, grid_s)
+    assert mono_s <= start < mono_s + grid_s + 1e-9
+    wall_ns = round(start * 1e9) + realtime_offset_ns()
+    residue_ns = wall_ns % round(grid_s * 1e9)
+    assert min(residue_ns, round(grid_s * 1e9) - residue_ns) < 20 * US    # two clock-offset reads apart
+
+
+# ----------------------------------------------------------------------------- cyclictest output
+
+CANNED = """# /dev/cpu_dma_latency set to 0us
+# Histogram
+000000 000000
+000001 000002
+000002 000005
+000003 000001
+000004 000000
+000005 000001
+# Total: 000000009
+# Min Latencies: 00001
+# Avg Latencies: 00004
+# Max Latencies: 00730
+# Histogram Overflows: 00003
+# Histogram Overflow at cycle number:
+# Thread 0: 00004 00007 00011
+"""
+
+
+def test_cyclictest_histogram_is_parsed_with_its_overflow() -> None:
+    ct = parse_cyclictest(CANNED)
+    assert ct.cycles == 12 and ct.overflow == 3 and ct.total == 9 and ct.max_us == 730
+    h = ct.histogram
+    assert h.n_bins == 6 and h.count == 12
+    assert h.percentile_us(0.5) == 2.0          # rank 6 of 12: bins 1 (2), 2 (5)
+    assert h.percentile_us(0.75) == 5.0         # rank 9: the last regular sample
+    assert h.percentile_us(0.99) == 730.0       # in the overflow: bounded by the exact max
+    assert timing_bench._misses_above(h, 3.0) == 4   # bin 5 and the overflow
+    assert timing_bench._misses_above(h, 0.0) == 12   # every sample >= 1 µs
+    with pytest.raises(BenchError, match="must exceed the miss threshold"):
+        timing_bench._misses_above(h, 500.0)        # overflow samples could lie on either side
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("", "no histogram"),
+    (CANNED.replace("# Total: 000000009", "# Total: 000000010"), "sums to 9"),
+    (CANNED.replace("000003 000001\n", ""), "gaps"),
+    (CANNED.replace("# Histogram Overflows: 00003\n", ""), "Histogram Overflows"),
+])
+def test_malformed_cyclictest_output_is_refused(text: str, match: str) -> None:
+    with pytest.raises(BenchError, match=match):
+        parse_cyclictest(text)
+
+
+def test_cyclictest_command_matches_the_daemon() -> None:
+    cmd = timing_bench.cyclictest_command("/usr/bin/cyclictest", 2.5, 500.0, 80, 20000, (1,))
+    assert cmd == ["/usr/bin/cyclictest", "-m", "-p", "80", "-i", "500", "-h", "20000", "-q", "-D", "3", "-a", "1"]
+
+
+# ----------------------------------------------------------------------------- refusals and rates
+
+
+@pytest.fixture
+def nothing_may_start(monkeypatch: pytest.MonkeyPatch) -> None:
+    def forbidden(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a measurement started although the request must be refused first")
+
+    for name in ("ensure_cyclictest", "run_cyclictest", "run_hil", "prepare_rate_files"):
+        monkeypatch.setattr(timing_bench, name, forbidden)
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["--rate-hz", "3000"], "bus cannot carry"),
+    (["--wait", "spin", "--rt-priority", "0"], "needs RT priority"),
+    (["--rate-hz", "2000", "--phase-us", "600"], "below the period"),
+    (["--duration", "400"], "road record"),
+    (["--duration", "0"], "must be a finite number > 0"),
+])
+def test_bad_requests_are_one_line_and_exit_2_before_anything_starts(
+        argv: list[str], match: str, nothing_may_start: None, capsys: pytest.CaptureFixture[str],
+        tmp_path: Path) -> None:
+    assert cli.main(["bench", "timing", "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("savgs bench: error:") and match in err and "\n" not in err
+    assert not any(tmp_path.iterdir())
+
+
+def test_2khz_is_allowed_but_above_the_design_target() -> None:
+    plan = preflight(BenchRequest(rate_hz=2000.0))
+    assert LOAD_LIMIT < plan.bus_load <= 1.0
+    assert plan.bus_load == pytest.approx(0.91, abs=0.01)
+
+
+def test_rate_dbc_carries_half_millisecond_cycles(tmp_path: Path) -> None:
+    src = REPO / "dbc" / "savgs.dbc"
+    dst = write_rate_dbc(src, tmp_path / "savgs.dbc", 1 / 2000.0)
+    codec = load_codec(dst)
+    cycles = {name: f.cycle_time_s for name, f in codec.frames.items()}
+    assert cycles["SAVGS_CMD"] == cycles["BODY_ACC"] == pytest.approx(5e-4)
+    assert cycles["SAVGS_STATUS"] == pytest.approx(1e-2)            # the heartbeat keeps its 10 ms
+    assert bus_load(codec.database, 1_000_000).load_worst_case == pytest.approx(
+        bus_load(load_codec(src).database, 1_000_000, 2000.0).load_worst_case)
+
+
+# ----------------------------------------------------------------------------- one real short run
+
+
+@pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare for the isolated bus")
+def test_short_bench_run_gives_a_well_formed_report(tmp_path: Path, artifact_path: Path) -> None:
+    req = BenchRequest(duration_s=3.0, out_dir=tmp_path, artifact=artifact_path)
+    report = timing_bench.run_bench(req, log=lambda line: None)
+    keys = ("rate_hz", "cycles", "wake_late_us", "miss_per_million", "sensor_to_command_us", "cpu_percent",
+            "baseline", "ratio_p99")
+    assert all(k in report for k in keys)
+    pct = ("p50", "p99", "p999", "max")
+    for figures in (report["wake_late_us"], report["sensor_to_command_us"], report["baseline"]["wake_late_us"]):
+        assert list(figures) == list(pct)
+        assert all(math.isfinite(figures[k]) and figures[k] >= 0 for k in pct)
+        assert figures["p50"] <= figures["p99"] <= figures["p999"] <= figures["max"]
+    assert report["rate_hz"] == report["baseline"]["rate_hz"] == 1000.0
+    assert report["cycles"] > 0 and report["baseline"]["cycles"] > 0
+    assert report["daemon"]["sensor_to_command_samples"] > 0
+    assert 0 < report["cpu_percent"] < 100
+    wake_p99, base_p99 = report["wake_late_us"]["p99"], report["baseline"]["wake_late_us"]["p99"]
+    assert report["ratio_p99"] == pytest.approx(wake_p99 / base_p99)
+    assert set(report["acceptance"]) == {"wake_late_p99_us", "miss_per_million", "sensor_to_command_p99_us",
+                                         "cpu_percent"}
+    written = json.loads((tmp_path / "timing_bench_1000hz.json").read_text())
+    assert written["cycles"] == report["cycles"]
+    for png in ("lateness_histograms_1000hz.png", "latency_over_time_1000hz.png"):
+        assert (tmp_path / png).stat().st_size > 0
