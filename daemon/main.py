@@ -20,6 +20,15 @@ forces SAFE, is counted, and a zero-speed command is still sent. SIGINT/SIGTERM 
 loop; then a final SAFE zero-speed command and a status frame are sent, and the full
 timing histograms and a run summary are written atomically.
 
+With ``record_path`` the daemon records what it consumed (openpilot's process replay): a
+python-can writer chosen by the suffix (candump ``.log``, ``.asc``, ``.blf``) gets, per
+cycle, every frame drained (oldest first, received: ``is_rx``) and then every frame the
+cycle produced (``is_rx`` False, stamped with the cycle's ``now_s``), the shutdown frames
+last; ``<log>.meta.json`` (savgs/record.py's schema and keys, written here because daemon/
+may not import savgs/) says so with ``consumption_order``. Lockstep replay of such a log
+needs no guessing: the input frames between two recorded commands are what that cycle
+drained, and the command's timestamp is its ``now_s`` (savgs/replay.py).
+
 The control law comes from ``make_control_law``: the ``control_law.factory``
 ("module:function") of config/daemon.yaml, called as ``factory(rate_hz=..., **args)``
 and refused if it reports a ``rate_hz`` other than the daemon's; ``run_daemon`` also
@@ -29,6 +38,7 @@ accepts another factory (SIL, tests).
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import json
 import math
 import signal
@@ -60,7 +70,7 @@ from daemon.timing import CycleTiming, TimingConfig
 from dbc.busload import bus_load
 from dbc.codec import DEFAULT_DBC_PATH, load_codec
 from firmware_model.atomic import write_text
-from firmware_model.config import ConfigError, bounded, load_yaml
+from firmware_model.config import ConfigError, bounded, file_sha256, load_yaml
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "daemon.yaml"
 FACTORY_SEPARATOR = ":"
@@ -68,6 +78,11 @@ FULL_LOAD = 1.0   # worst-case bus load the configured rate may not exceed
 PERCENT = 100.0
 NS_PER_US = 1000
 US_PER_S = 1e6
+RECORD_SUFFIXES = (".log", ".asc", ".blf")        # python-can writers picked by can.Logger
+RECORD_META_SCHEMA = "savgs-record/1"             # savgs/record.py META_SCHEMA (read_meta checks it)
+RECORD_META_SUFFIX = ".meta.json"                 # savgs/record.py META_SUFFIX
+OWN_FRAMES_ECHOED = ("udp_multicast",)            # interfaces that echo the daemon's own frames to it
+PACKAGE = "savgs-hil"
 
 
 class DaemonError(RuntimeError):
@@ -166,6 +181,77 @@ def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def check_record_path(path: str | Path) -> Path:
+    """``path`` if its suffix names a python-can writer; ``DaemonError`` otherwise."""
+    p = Path(path)
+    if p.suffix.lower() not in RECORD_SUFFIXES:
+        raise DaemonError(f"--record {p}: unknown log suffix {p.suffix or '(none)'!r} "
+                          f"(supported: {', '.join(RECORD_SUFFIXES)})")
+    return p
+
+
+class _Recorder:
+    """The daemon-side log: drained frames, then the frames each cycle produced, in order."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = check_record_path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.writer = can.Logger(str(self.path))
+        except (OSError, ValueError) as exc:
+            raise DaemonError(f"--record {self.path}: cannot open the log ({exc})") from None
+        self.frames_in = self.frames_out = 0
+
+    def drained(self, frames: list[can.Message]) -> None:
+        write = self.writer.on_message_received
+        for msg in frames:
+            write(msg)
+        self.frames_in += len(frames)
+
+    def produced(self, frames: list[can.Message]) -> None:
+        write = self.writer.on_message_received
+        for msg in frames:
+            msg.is_rx = False
+            write(msg)
+        self.frames_out += len(frames)
+
+    def close(self) -> None:
+        self.writer.stop()
+
+
+def _tool_version() -> str:
+    try:
+        return importlib.metadata.version(PACKAGE)
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _record_meta(recorder: _Recorder, *, config: DaemonConfig, config_path: str | Path,
+                 bus_config_path: str | Path, bus_config: BusConfig, dbc_path: str | Path,
+                 exo_angle_deg: float, ecu_summary: dict[str, Any]) -> dict[str, Any]:
+    """``<log>.meta.json`` of a daemon recording: savgs/record.py's keys (``build_meta``) plus
+    ``recorder``, ``consumption_order`` and the frame counts."""
+    bus = {k: v for k, v in bus_kwargs(bus_config).items() if k in ("interface", "channel")}
+    artifact = config.control_law.args.get("artifact")
+    controller = None
+    if isinstance(artifact, str) and Path(artifact).is_file():
+        art = json.loads(Path(artifact).read_text())
+        controller = {"artifact": artifact, "artifact_sha256": file_sha256(artifact),
+                      "config_sha256": art.get("config_sha256"), "rate_hz": art.get("rate_hz")}
+    return {
+        "schema": RECORD_META_SCHEMA, "log": recorder.path.name, "format": recorder.path.suffix.lower().lstrip("."),
+        "frames": recorder.frames_in + recorder.frames_out, "source": "daemon", "scenario": None,
+        "rate_hz": config.rate_hz, "exo_angle_deg": exo_angle_deg, "bus": bus,
+        "daemon_receives_own_frames": bus.get("interface") in OWN_FRAMES_ECHOED,
+        "cycle_latency_s": 0.0,   # every produced frame carries its cycle's now_s
+        "config_sha256": {"daemon": file_sha256(config_path), "bus": file_sha256(bus_config_path), "sim": None},
+        "dbc_sha256": file_sha256(dbc_path), "controller": controller, "tool_version": _tool_version(),
+        "recorder": "daemon", "consumption_order": True, "final_shutdown": True,
+        "frames_drained": recorder.frames_in, "frames_produced": recorder.frames_out,
+        "daemon_summary": ecu_summary,
+    }
+
+
 class _LoopCounters:
     __slots__ = ("loop_faults", "rx_errors", "tx_errors")
 
@@ -177,13 +263,17 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
                duration_s: float | None = None, summary_path: str | Path | None = None,
                control_law_factory: Callable[[DaemonConfig], ControlLaw] | None = None,
                stop: StopFlag | None = None, exo_angle_deg: float | None = None,
-               log: Callable[[str], None] = _stderr) -> dict[str, Any]:
+               log: Callable[[str], None] = _stderr, record_path: str | Path | None = None) -> dict[str, Any]:
     """Run the daemon until SIGINT/SIGTERM, ``stop``, or ``duration_s``; returns the run
     summary (also written to ``summary_path`` or ``paths.summary``). ``exo_angle_deg``
-    overrides ``ecu.command.exo_angle_deg`` (a scenario's θ_e)."""
+    overrides ``ecu.command.exo_angle_deg`` (a scenario's θ_e); ``record_path`` records what
+    each cycle consumed and produced (module docstring)."""
     source = str(config_path)
+    if record_path is not None:
+        check_record_path(record_path)
     config = load_daemon_config(config_path)
-    codec = load_codec(config.dbc or DEFAULT_DBC_PATH)
+    dbc_path = config.dbc or DEFAULT_DBC_PATH
+    codec = load_codec(dbc_path)
     bus_config = load_bus_config(bus_config_path)
     load = check_bus_load(config, bus_config, codec.database)
     phase_ns = check_phase(config)
@@ -191,6 +281,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, law, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
+    recorder = _Recorder(record_path) if record_path is not None else None
     stop = stop or StopFlag()
     restore_signals = _install_signal_handlers(stop)   # from here on a SIGTERM is a clean stop
     rt = RealtimeSetup(config.realtime)
@@ -200,6 +291,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     except Exception:
         rt.restore()
         restore_signals()
+        if recorder is not None:
+            recorder.close()
         raise
     report.timer_slack_ns = timer_slack_ns()      # as the wait strategy left it
     for line in report.lines():
@@ -212,7 +305,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         bus = open_bus(bus_config)
         period_ns = round(NS_PER_S / config.rate_hz)
         end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
-        body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters)
+        body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters, recorder)
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
@@ -223,8 +316,13 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         elapsed_s = (time.monotonic_ns() - start_ns) / NS_PER_S
         cpu_s = time.process_time() - cpu_start_s
         if bus is not None:
-            for msg in core.shutdown(time.time()):
+            final = core.shutdown(time.time())
+            for msg in final:
                 _send_quiet(bus, msg, counters)
+            if recorder is not None:
+                recorder.produced(final)
+        if recorder is not None:
+            recorder.close()
         waiter.close()
         restore_signals()
         rt.restore()
@@ -249,6 +347,15 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "timing": timing.summary(),
         "timing_histogram": config.paths.timing_histogram,
     }
+    if recorder is not None:
+        exo_deg = config.ecu.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg
+        meta = _record_meta(recorder, config=config, config_path=config_path, bus_config_path=bus_config_path,
+                            bus_config=bus_config, dbc_path=dbc_path, exo_angle_deg=exo_deg,
+                            ecu_summary=summary["ecu"])
+        meta_file = recorder.path.with_name(recorder.path.name + RECORD_META_SUFFIX)
+        write_text(meta_file, json.dumps(meta, indent=1) + "\n")
+        summary["record"] = {"log": str(recorder.path), "meta": str(meta_file), "frames_drained": recorder.frames_in,
+                             "frames_produced": recorder.frames_out}
     timing.dump(config.paths.timing_histogram)
     write_text(summary_path or config.paths.summary, json.dumps(summary, indent=1) + "\n")
     return summary
@@ -262,10 +369,14 @@ def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> N
 
 
 def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: int,
-               counters: _LoopCounters) -> Callable[[], None]:
-    """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle)."""
+               counters: _LoopCounters, recorder: _Recorder | None = None) -> Callable[[], None]:
+    """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle).
+    With ``recorder``: the drained frames, then the produced ones, go to the log (not
+    recording costs one ``is None`` test per cycle and per produced batch)."""
     frames: list[can.Message] = []
     recv, send, cycle, wall = bus.recv, bus.send, core.cycle, time.time
+    drained = recorder.drained if recorder is not None else None
+    produced = recorder.produced if recorder is not None else None
     inputs = core.validity.inputs
     n_inputs = range(len(inputs))
     ns = NS_PER_S
@@ -282,11 +393,15 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
             except Exception:
                 counters.rx_errors += 1
             now_s = wall()
-            for msg in cycle(now_s, frames):
+            out = cycle(now_s, frames)
+            for msg in out:
                 try:
                     send(msg)
                 except Exception:
                     counters.tx_errors += 1
+            if drained is not None:
+                drained(frames)
+                produced(out)
             if core.stepped:
                 sent_s = wall()
                 newest_s = core.newest_input_timestamp_s
@@ -297,8 +412,11 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
         except Exception:  # never out of the loop: SAFE, counted, zero speed
             counters.loop_faults += 1
             try:  # shutdown() forces SAFE and builds the zero-speed command
-                for msg in core.shutdown(wall()):
+                final = core.shutdown(wall())
+                for msg in final:
                     send(msg)
+                if produced is not None:
+                    produced(final)
             except Exception:
                 counters.tx_errors += 1
 

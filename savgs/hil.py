@@ -10,7 +10,8 @@ namespace ends with the last process in it, so a run never leaves one behind and
 never reaches the machine's network.
 
 The inner orchestrator starts the daemon, then the simulator; optionally records every frame
-on the bus (python-can's candump ``.log`` writer) and injects faults (kill the simulator at
+on the bus (python-can's candump ``.log`` writer; with it the daemon records what it consumed,
+``daemon --record``, into ``daemon_frames.log``) and injects faults (kill the simulator at
 t, restart it at t'); when the simulator is done it stops the daemon with SIGTERM and waits
 for its summary.
 """
@@ -39,6 +40,7 @@ STARTUP_GRACE_S = 60.0       # JIT compile, alpha map, imports: generous on a lo
 STOP_GRACE_S = 15.0          # SIGTERM -> summary written
 RECORDER_START_S = 0.3       # let the recorder join before the first frame
 POLL_S = 0.05
+DAEMON_RECORD_NAME = "daemon_frames.log"   # the daemon's own consumption-order log (daemon.log is its stderr)
 
 
 class HilError(RuntimeError):
@@ -222,6 +224,7 @@ class HilRun:
     record_path: Path | None
     bus: str
     workdir: Path
+    daemon_record_path: Path | None = None   # the daemon's consumption-order log (record=True)
 
 
 @dataclass(frozen=True)
@@ -283,6 +286,9 @@ def run_hil(req: HilRequest) -> HilRun:
         return cmd
 
     record_path = work / "bus.log" if req.record else None
+    daemon_record_path = work / DAEMON_RECORD_NAME if req.record else None
+    if daemon_record_path is not None:
+        daemon_cmd += ["--record", str(daemon_record_path)]
     plan = HilPlan(daemon_cmd=daemon_cmd, sim_cmd=sim_cmd("sim"), workdir=str(work), setup_lo=bus == "isolated",
                    record_path=str(record_path) if record_path else None, bus_kwargs=kwargs,
                    kill_sim_at_s=req.kill_sim_at_s,
@@ -296,7 +302,7 @@ def run_hil(req: HilRequest) -> HilRun:
     metrics = _read_json(sim_dir / "metrics.json", "the simulator metrics") if plays_sim else {}
     if status != 0 and req.kill_sim_at_s is None:
         raise HilError(f"HIL run failed (exits {inner}); logs in {work}")
-    return HilRun(metrics, summary, sim_dir / "groundtruth.npz", record_path, bus, work)
+    return HilRun(metrics, summary, sim_dir / "groundtruth.npz", record_path, bus, work, daemon_record_path)
 
 
 def _read_json(path: Path, what: str) -> dict[str, Any]:

@@ -41,6 +41,15 @@ daemon one cycle later than "received before the command" says. Rule:
    recorded controller's replay (the schedule is a property of the run, not of the
    controller), so it never fits itself to its own commands.
 
+Consumption order (a log the daemon recorded itself, ``savgs daemon --record``; metadata
+``consumption_order``): the daemon wrote, per cycle, every frame it drained (received,
+``is_rx``) and then the frames it produced (``is_rx`` False, stamped with the cycle's
+``now_s``). The cycles are the produced SAVGS_CMD frames, cycle k drains exactly the received
+frames logged between command k-1 and command k (its own echoed frames included, on buses
+that echo them: they counted towards the daemon's drain too) and runs at ``now_k = t_cmd(k)``;
+no rule above is needed and nothing is searched (``plan_consumption``). The last produced
+command is the shutdown frame when the metadata says ``final_shutdown``.
+
 Limits: the evidence can only separate alternatives that change the command (a cycle in
 INIT, DEGRADED or SAFE sends zero either way: the default is kept); frames lost by the
 recorder but seen by the daemon (E2E counter gaps: ``recorder_gaps``) cannot be replayed; a
@@ -53,6 +62,7 @@ compared, nor SAVGS_STATUS's timing fields (``IGNORED_SIGNALS``).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
 from collections import Counter
@@ -275,14 +285,60 @@ def plan_cycles(log: RecordedLog, codec: Codec, rate_hz: float, status_period_cy
     for t, i in times:
         slots.append(CycleSlot(t, i, status_after.get(i) if i is not None else None, prev))
         prev = t
-    shutdown = None
+    shutdown = _split_shutdown(slots, status_period_cycles)
+    return CyclePlan(tuple(slots), shutdown, lost_total, False)
+
+
+def _split_shutdown(slots: list[CycleSlot], status_period_cycles: int) -> CycleSlot | None:
+    """Pop and return the daemon's shutdown frame if the last slot's status frame is off the
+    status phase of the others (None: the last slot is an ordinary cycle)."""
     phases = Counter(k % status_period_cycles for k, s in enumerate(slots) if s.status_index is not None)
     if phases and len(slots) > 1:
         phase = phases.most_common(1)[0][0]
         last_k = len(slots) - 1
         if slots[-1].status_index is not None and last_k % status_period_cycles != phase:
-            shutdown = slots.pop()
-    return CyclePlan(tuple(slots), shutdown, lost_total, False)
+            return slots.pop()
+    return None
+
+
+@dataclass(frozen=True)
+class ConsumptionPlan:
+    """The cycles of a consumption-order log and what each drained (module docstring)."""
+
+    plan: CyclePlan
+    schedule: tuple[Decision, ...]   # per cycle: received frames drained, and now_s = the command's timestamp
+    rx_indices: tuple[int, ...]      # log indices of the received (drained) frames, in order
+
+
+def plan_consumption(log: RecordedLog, status_period_cycles: int,
+                     final_shutdown: bool | None = None) -> ConsumptionPlan:
+    """Cycles, drains and instants straight from a daemon-recorded log. ``final_shutdown``:
+    the last produced command is the shutdown frame (True), is a cycle (False), or guess
+    from the status phase (None)."""
+    slots: list[CycleSlot] = []
+    counts: list[int] = []
+    rx: list[int] = []
+    pending = 0
+    prev = -math.inf
+    for i, (msg, name) in enumerate(zip(log.messages, log.names, strict=True)):
+        if msg.is_rx:
+            rx.append(i)
+            pending += 1
+        elif name == CMD_FRAME:
+            slots.append(CycleSlot(msg.timestamp, i, None, prev))
+            counts.append(pending)
+            prev, pending = msg.timestamp, 0
+        elif name == STATUS_FRAME and slots and slots[-1].status_index is None:
+            slots[-1] = dataclasses.replace(slots[-1], status_index=i)
+    if not slots:
+        raise ReplayError(f"{log.path}: not a consumption-order log: no {CMD_FRAME} frame recorded as sent "
+                          f"(T/Tx) among its {len(log.messages)} frames")
+    if final_shutdown is None:
+        shutdown = _split_shutdown(slots, status_period_cycles)
+    else:
+        shutdown = slots.pop() if final_shutdown and len(slots) > 1 else None
+    schedule = tuple(Decision(n, slot.t_cmd_s) for n, slot in zip(counts, slots, strict=False))
+    return ConsumptionPlan(CyclePlan(tuple(slots), shutdown, 0, False), schedule, tuple(rx))
 
 
 # ----------------------------------------------------------------------------- lockstep
@@ -375,13 +431,15 @@ class _Lockstep:
     """The replay loop with its checkpoints (rule 3)."""
 
     def __init__(self, log: RecordedLog, plan: CyclePlan, codec: Codec, setup: ReplaySetup,
-                 make_law: Callable[[], ControlLaw], schedule: Sequence[Decision] | None) -> None:
+                 make_law: Callable[[], ControlLaw], schedule: Sequence[Decision] | None,
+                 rx_indices: Sequence[int] | None = None) -> None:
         self.log, self.plan, self.codec, self.setup = log, plan, codec, setup
         self.make_law = make_law
         self.schedule = schedule
         own = {codec.frames[CMD_FRAME].frame_id, codec.frames[STATUS_FRAME].frame_id}
-        keep = [i for i, m in enumerate(log.messages)
-                if setup.own_frames_received or m.arbitration_id not in own or m.is_extended_id]
+        keep = list(rx_indices) if rx_indices is not None else [
+            i for i, m in enumerate(log.messages)
+            if setup.own_frames_received or m.arbitration_id not in own or m.is_extended_id]
         self.rx = [log.messages[i] for i in keep]
         self.rx_arrival = [log.arrival_s[i] for i in keep]
         self.units = {(f, s.name): s.unit or "" for f in (CMD_FRAME, STATUS_FRAME)
@@ -575,9 +633,16 @@ class _Lockstep:
 
 
 def lockstep(log: RecordedLog, codec: Codec, setup: ReplaySetup, make_law: Callable[[], ControlLaw],
-             schedule: Sequence[Decision] | None = None) -> LockstepResult:
+             schedule: Sequence[Decision] | None = None, *, consumption_order: bool = False,
+             final_shutdown: bool | None = None) -> LockstepResult:
     """Replay ``log`` through a fresh ``EcuCore`` with the law ``make_law()`` builds (module docstring).
-    ``schedule``: the drain decisions of an earlier replay of the same log (rule 4)."""
+    ``schedule``: the drain decisions of an earlier replay of the same log (rule 4).
+    ``consumption_order``: a daemon-recorded log; its own schedule is used (``plan_consumption``,
+    ``final_shutdown`` passed on) and ``schedule`` is ignored."""
+    if consumption_order:
+        cp = plan_consumption(log, setup.ecu.status.period_cycles, final_shutdown)
+        exact = dataclasses.replace(setup, resolve=False, cycle_latency_s=0.0)
+        return _Lockstep(log, cp.plan, codec, exact, make_law, cp.schedule, cp.rx_indices).run()
     plan = plan_cycles(log, codec, setup.rate_hz, setup.ecu.status.period_cycles)
     if not plan.slots:
         raise ReplayError(f"{log.path}: no daemon cycle to replay")
@@ -619,14 +684,16 @@ def replay_metrics(result: LockstepResult) -> dict[str, Any]:
             "mode_percent": mode_percent(result.modes)}
 
 
-def recorder_gaps(log: RecordedLog, codec: Codec) -> dict[str, Any]:
+def recorder_gaps(log: RecordedLog, codec: Codec, consumption_order: bool = False) -> dict[str, Any]:
     """E2E alive-counter gaps per frame in the log: frames the recorder (or the bus) lost. A lost
-    sensor frame the daemon did receive cannot be replayed; a lost command is rebuilt as a cycle."""
+    sensor frame the daemon did receive cannot be replayed; a lost command is rebuilt as a cycle.
+    ``consumption_order`` (a daemon-recorded log): the daemon's own frames are counted as sent,
+    the others as drained (its echoes are skipped), so a gap is a frame the daemon never got."""
     last: dict[str, int] = {}
     gaps: dict[str, int] = {}
     first: dict[str, float] = {}
     for msg, name in zip(log.messages, log.names, strict=True):
-        if name is None:
+        if name is None or (consumption_order and msg.is_rx == (name in (CMD_FRAME, STATUS_FRAME))):
             continue
         counter = codec.decode(msg).counter
         if counter is None:

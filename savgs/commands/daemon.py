@@ -3,7 +3,10 @@
 One job: parse the command line, call ``daemon.main.run_daemon`` and turn every start-up
 problem (config, DBC, bus, control law, wait strategy) into one line and exit status 2.
 The RT-setup report and warnings go to stderr; ``--json`` prints the run summary as one
-JSON object on stdout when the daemon stops (SIGINT/SIGTERM or ``--duration``).
+JSON object on stdout when the daemon stops (SIGINT/SIGTERM or ``--duration``). ``--record
+PATH`` logs, in consumption order, the frames each cycle drained and then those it sent
+(format by suffix: .log, .asc, .blf), with ``PATH.meta.json`` beside it, for exact lockstep
+replay (``savgs replay PATH``).
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ def add_parser(subparsers: Any) -> None:
                    help="run summary JSON (default: paths.summary of the daemon YAML)")
     p.add_argument("--exo-angle-deg", type=float, default=None, metavar="DEG",
                    help="exogenous SL angle command (default: ecu.command.exo_angle_deg of the daemon YAML)")
+    p.add_argument("--record", default=None, metavar="PATH",
+                   help="log what each cycle drained and sent (.log, .asc, .blf) for exact lockstep replay")
     p.add_argument("--json", action="store_true", help="print the run summary as one JSON object on stdout")
     p.set_defaults(func=run)
 
@@ -41,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--duration must be a finite number > 0 s, got {args.duration}")
     try:
         summary = run_daemon(args.config, args.bus_config, duration_s=args.duration, summary_path=args.summary,
-                             exo_angle_deg=args.exo_angle_deg)
+                             exo_angle_deg=args.exo_angle_deg, record_path=args.record)
     except (BusSetupError, DaemonError, SchedulerError, DbcError) as exc:
         raise UserError(str(exc)) from None
     if args.json:

@@ -6,7 +6,9 @@ replays through ``EcuCore`` on the log's virtual clock and exits 1 on any mismat
 command's ``--mode play`` in the simulator's place (MessageSync, original timing), records what
 comes back and checks that recording in lockstep; ``--mode play`` only sends the sensor frames.
 ``--controller ARTIFACT`` replays against another controller and reports the change in command
-RMS and mode shares. ``--json``: DESIGN.md §8 keys ``frames``, ``commands_compared``,
+RMS and mode shares. A log the daemon recorded itself (``savgs daemon --record``, metadata
+``consumption_order``, or ``--consumption-order``) is replayed cycle by cycle exactly as the
+daemon drained it, with no drain-time guessing. ``--json``: DESIGN.md §8 keys ``frames``, ``commands_compared``,
 ``mismatches``, ``max_abs_diff``, ``realtime_factor`` first, then the rest. Bad input is one
 line (file, problem, line or frame number) and exit status 2, with nothing written.
 """
@@ -79,6 +81,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--window-us", type=float, default=DEFAULT_WINDOW_S * US_PER_S,
                    help="how far before a command a frame may have missed its cycle")
     p.add_argument("--no-evidence", action="store_true", help="place frames by the default rule only")
+    p.add_argument("--consumption-order", action="store_true",
+                   help="the log was recorded by the daemon (savgs daemon --record): drains and instants from its "
+                   "order (default: as its metadata says)")
     p.add_argument("--own-frames", choices=("auto", "yes", "no"), default="auto",
                    help="does the daemon read its own frames back (auto: metadata; udp_multicast does)")
     p.add_argument("--show", type=int, default=20, help="mismatch lines printed (default 20)")
@@ -159,18 +164,23 @@ def _lockstep_report(args: argparse.Namespace, log_path: Path, codec: Codec) -> 
     log = read_log(log_path, codec)
     meta = read_meta(log_path)
     setup = _setup(args, meta, log, codec, cfg)
+    consumption = bool(args.consumption_order or (meta and meta.get("consumption_order")))
+    final_shutdown = meta.get("final_shutdown") if meta else None
+    order = {"consumption_order": consumption, "final_shutdown": final_shutdown}
     extra: dict[str, Any] = {"log": str(log_path), "metadata": meta is not None, "exo_angle_deg": setup.exo_angle_deg,
-                             "cycle_latency_s": setup.cycle_latency_s, "own_frames_received": setup.own_frames_received,
-                             "recorder_gaps": recorder_gaps(log, codec)}
+                             "cycle_latency_s": 0.0 if consumption else setup.cycle_latency_s,
+                             "own_frames_received": setup.own_frames_received, "consumption_order": consumption,
+                             "recorder_gaps": recorder_gaps(log, codec, consumption)}
     if args.controller:
         make_law = _other_law(args, cfg)
-        baseline = _recorded_law(meta, args, cfg)
+        baseline = None if consumption else _recorded_law(meta, args, cfg)
         schedule = None
         if baseline is not None:
             schedule = lockstep(log, codec, setup, baseline).decisions
         extra["controller"] = args.controller
-        extra["schedule"] = "from the recorded controller's replay" if schedule else "default rule only"
-        result = lockstep(log, codec, setup, make_law, schedule)
+        extra["schedule"] = ("from the log's consumption order" if consumption else
+                             "from the recorded controller's replay" if schedule else "default rule only")
+        result = lockstep(log, codec, setup, make_law, schedule, **order)
         before, after = recorded_metrics(log, codec), replay_metrics(result)
         extra["change"] = {
             "recorded": before, "replayed": after,
@@ -191,7 +201,7 @@ def _lockstep_report(args: argparse.Namespace, log_path: Path, codec: Codec) -> 
         def make_law():
             return first.pop() if first else make_control_law(cfg, args.daemon_config)
 
-        result = lockstep(log, codec, setup, make_law)
+        result = lockstep(log, codec, setup, make_law, **order)
         ctl = (meta or {}).get("controller") or {}
         artifact = cfg.control_law.args.get("artifact", DEFAULT_OUT)
         if Path(artifact).is_file() and ctl.get("artifact_sha256"):
