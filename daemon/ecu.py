@@ -127,8 +127,7 @@ class EcuCore:
                  exo_angle_deg: float | None = None) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(source, "rate_hz", f"must be a finite number > 0, got {rate_hz!r}")
-        _check_inputs(config.inputs, codec, source)
-        self._check_outputs(codec)
+        check_ecu_wiring(config, codec, source)
         self._codec = codec
         self._law = control_law
         self._timing = timing
@@ -179,22 +178,6 @@ class EcuCore:
         self.drive_fault_cycles = 0
         self.commands_built = 0
         self.status_built = 0
-
-    @staticmethod
-    def _check_outputs(codec: Codec) -> None:
-        for frame, needed in ((CMD_FRAME, {SIG_MODE, SIG_SPEED_CMD, SIG_ANGLE_CMD}),
-                              (STATUS_FRAME, {SIG_STATE, SIG_CMD_CLAMPED, SIG_WAKE_P99, SIG_WAKE_MAX,
-                                              SIG_S2C_P99, SIG_OVERRUNS}
-                               | {f"{p}{s}" for p in FAULT_PREFIXES for s in STATUS_SUFFIX.values()})):
-            if frame not in codec.frames:
-                raise DbcError(f"{codec.source}: the ECU's output frame {frame} is missing")
-            have = set(codec.frames[frame].signal_names)
-            if needed - have:
-                raise DbcError(f"{codec.source}: frame {frame} lacks signal(s) {', '.join(sorted(needed - have))}")
-        expected = {s.value: s.name for s in State}
-        for frame, sig in ((CMD_FRAME, SIG_MODE), (STATUS_FRAME, SIG_STATE)):
-            if codec.choices(frame, sig) != expected:
-                raise DbcError(f"{codec.source}: {frame}.{sig} value table must be {expected}")
 
     @property
     def state(self) -> State:
@@ -337,6 +320,29 @@ class EcuCore:
 
 
 WIRE_GRID_TOL = 1e-9  # a limit that is already a whole number of wire steps stays as it is
+
+
+def _check_outputs(codec: Codec) -> None:
+    for frame, needed in ((CMD_FRAME, {SIG_MODE, SIG_SPEED_CMD, SIG_ANGLE_CMD}),
+                          (STATUS_FRAME, {SIG_STATE, SIG_CMD_CLAMPED, SIG_WAKE_P99, SIG_WAKE_MAX,
+                                          SIG_S2C_P99, SIG_OVERRUNS}
+                           | {f"{p}{s}" for p in FAULT_PREFIXES for s in STATUS_SUFFIX.values()})):
+        if frame not in codec.frames:
+            raise DbcError(f"{codec.source}: the ECU's output frame {frame} is missing")
+        have = set(codec.frames[frame].signal_names)
+        if needed - have:
+            raise DbcError(f"{codec.source}: frame {frame} lacks signal(s) {', '.join(sorted(needed - have))}")
+    expected = {s.value: s.name for s in State}
+    for frame, sig in ((CMD_FRAME, SIG_MODE), (STATUS_FRAME, SIG_STATE)):
+        if codec.choices(frame, sig) != expected:
+            raise DbcError(f"{codec.source}: {frame}.{sig} value table must be {expected}")
+
+
+def check_ecu_wiring(config: EcuConfig, codec: Codec, source: str) -> None:
+    """The config's inputs and the ECU's outputs must exist in the DBC with the signals the
+    cycle uses: checked before anything slow (the control law) is loaded."""
+    _check_inputs(config.inputs, codec, source)
+    _check_outputs(codec)
 
 
 def _check_inputs(inputs: Mapping[str, InputConfig], codec: Codec, source: str) -> None:

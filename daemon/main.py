@@ -53,7 +53,7 @@ from typing import Any
 import can
 
 from daemon.bus import DEFAULT_BUS_PATH, BusConfig, BusSetupError, bus_kwargs, load_bus_config, open_bus
-from daemon.ecu import ControlLaw, EcuConfig, EcuCore
+from daemon.ecu import ControlLaw, EcuConfig, EcuCore, check_ecu_wiring
 from daemon.scheduler import (
     NS_PER_S,
     RealtimeConfig,
@@ -277,6 +277,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     bus_config = load_bus_config(bus_config_path)
     load = check_bus_load(config, bus_config, codec.database)
     phase_ns = check_phase(config)
+    check_ecu_wiring(config.ecu, codec, source)   # config vs DBC first: no artifact load for a config mistake
     law = control_law_factory(config) if control_law_factory else make_control_law(config, source)
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, law, rate_hz=config.rate_hz, timing=timing, source=source,
