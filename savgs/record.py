@@ -108,13 +108,17 @@ class _Counting(can.Listener):
 
 
 def record_bus(bus: can.BusABC, target: str | Path, *, duration_s: float | None = None,
-               max_frames: int | None = None, stop: Callable[[], bool] = lambda: False) -> int:
+               max_frames: int | None = None, stop: Callable[[], bool] = lambda: False,
+               on_ready: Callable[[], None] | None = None) -> int:
     """Record ``bus`` into ``target`` until ``duration_s``, ``max_frames`` or ``stop()``; returns the
-    frame count. The log appears only when the recording ends without error."""
+    frame count. The log appears only when the recording ends without error. ``on_ready`` is called
+    once the listener is attached (from then on no frame is missed)."""
     t_end = None if duration_s is None else time.monotonic() + duration_s
     with atomic_log(target) as tmp:
         listener = _Counting(can.Logger(str(tmp)))
         notifier = can.Notifier(bus, [listener], timeout=POLL_S)
+        if on_ready is not None:
+            on_ready()
         try:
             while not stop() and (t_end is None or time.monotonic() < t_end) and (
                     max_frames is None or listener.frames < max_frames):

@@ -25,6 +25,7 @@ import pytest
 from daemon.main import load_daemon_config
 from dbc.codec import load_codec
 from firmware_model.step import FirmwareController
+from savgs.commands.record import READY_LINE
 from savgs.replay import ReplaySetup, diff_text, lockstep, read_log
 from tests.conftest import CONFIG, REPO
 
@@ -32,7 +33,8 @@ pytestmark = pytest.mark.vcan
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "bump_sil.log"
 PLAY_S = 1.2                  # played slice: start-up, INIT -> ACTIVE, a second of ACTIVE
-RECORDER_START_S = 4.0        # both recorders up before the first frame (python starts slowly in the guest)
+RECORDER_START_S = 4.0        # budget for the recorders to come up (python starts slowly in the guest)
+CANDUMP_START_S = 1.0         # candump (C) is up long before savgs record has imported python-can
 SETTLE_S = 1.0                # after canplayer returns, before the recorders stop
 STOP_TIMEOUT_S = 30.0
 RECORD_MARGIN_S = 4.0         # savgs record runs this much past the end of the playing
@@ -64,6 +66,15 @@ def _replay(path: Path, artifact, rear, firmware_params):
     return lockstep(read_log(path, codec), codec, setup, lambda: FirmwareController(artifact, rear, firmware_params))
 
 
+def _wait_ready(proc: subprocess.Popen) -> None:
+    """Block until `savgs record` says it listens (python starts slowly in the guest)."""
+    assert proc.stderr is not None
+    for raw in iter(proc.stderr.readline, b""):
+        if raw.decode().startswith(READY_LINE):
+            return
+    raise AssertionError(f"savgs record exited before listening (status {proc.wait()})")
+
+
 def test_canplayer_plays_a_savgs_log_that_candump_and_savgs_record_capture(tmp_path, artifact, rear,
                                                                            firmware_params):
     _need_can_utils()
@@ -78,7 +89,8 @@ def test_canplayer_plays_a_savgs_log_that_candump_and_savgs_record_capture(tmp_p
                                "--duration", str(RECORDER_START_S + PLAY_S + SETTLE_S + RECORD_MARGIN_S)], cwd=REPO,
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        time.sleep(RECORDER_START_S)
+        _wait_ready(record)
+        time.sleep(CANDUMP_START_S)
         # -t: back to back, in order. The guest cannot pace 1 kHz (10 ms tick): with the original
         # timing the inputs would time out between frames; in order and within the 3 ms timeout
         # the replay is timing-free and must reproduce every command.

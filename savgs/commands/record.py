@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import sys
 import tempfile
 import time
 from collections import Counter
@@ -154,6 +155,9 @@ def _record_hil(args: argparse.Namespace, out: Path) -> dict[str, Any]:
             "meta": meta}
 
 
+READY_LINE = "savgs record: listening, recording into"  # on stderr once no frame can be missed
+
+
 def _record_bus(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     if args.duration is None and args.frames is None:
         raise UserError("recording a bus needs --duration S or --frames N")
@@ -167,7 +171,8 @@ def _record_bus(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         raise UserError(str(exc)) from None
     t0 = time.monotonic()
     try:
-        frames = record_bus(bus, out, duration_s=args.duration, max_frames=args.frames)
+        frames = record_bus(bus, out, duration_s=args.duration, max_frames=args.frames,
+                            on_ready=lambda: print(f"{READY_LINE} {out}", file=sys.stderr, flush=True))
     finally:
         bus.shutdown()
     wall = time.monotonic() - t0
