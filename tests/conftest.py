@@ -15,6 +15,17 @@ from sim_bridge.actuator import ActuatorParams, load_actuator
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "config"
 CONTROLLER_YAML = CONFIG / "controller.yaml"
+
+
+def nominal_input_signals(sl_angle_rad: float) -> dict[str, dict[str, float]]:
+    """Plausible physical values for the three ECU input frames (the daemon tests' baseline)."""
+    return {
+        "BODY_ACC": {"SprungAccZ_mps2": 0.5},
+        "WHEEL_NODE": {"UnsprungAccZ_mps2": -1.0, "SuspDeflection_m": 0.01},
+        "ACT_DRIVE": {"DriveEnabled": 1, "TorqueLimited": 0, "PowerLimited": 0, "SpeedLimited": 0,
+                      "SlAngle_rad": sl_angle_rad, "SlSpeed_radps": 0.0, "OverTemp": 0, "DriveFault": 0},
+    }
+
 # The brief's nominal rear corner (50 kg unsprung): the synthesis tests' fixed reference point,
 # independent of the kinematics (the project's own corner is the ``rear`` fixture).
 NOMINAL = LinearCornerParams(sprung_mass_kg=377.6, unsprung_mass_kg=50.0, k_eq_n_m=47000.0, c_eq_n_s_m=3117.0,

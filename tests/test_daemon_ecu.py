@@ -31,6 +31,7 @@ from daemon.timing import StatusTiming
 from daemon.validity import InputConfig
 from dbc.codec import Codec, load_codec, next_counter
 from firmware_model.config import ConfigError
+from tests.conftest import nominal_input_signals
 
 REPO = Path(__file__).resolve().parents[1]
 DAEMON_YAML = REPO / "config" / "daemon.yaml"
@@ -42,12 +43,7 @@ SPEED_LIMIT = 14.346          # config: 137 rpm rounded down to the 0.001 rad/s 
 ACTUATOR_MAX_RAD_S = 137.0 * 2.0 * math.pi / 60.0  # Table A.4: what no decoded command may exceed
 GAIN = 5.0
 
-NOMINAL = {
-    "BODY_ACC": {"SprungAccZ_mps2": 0.5},
-    "WHEEL_NODE": {"UnsprungAccZ_mps2": -1.0, "SuspDeflection_m": 0.01},
-    "ACT_DRIVE": {"DriveEnabled": 1, "TorqueLimited": 0, "PowerLimited": 0, "SpeedLimited": 0,
-                  "SlAngle_rad": 1.2, "SlSpeed_radps": 0.0, "OverTemp": 0, "DriveFault": 0},
-}
+NOMINAL = nominal_input_signals(1.2)
 
 
 @functools.cache

@@ -15,18 +15,14 @@ from hypothesis import strategies as st
 from daemon.validity import InputConfig, InputValidity, ValidityConfig
 from dbc.codec import Codec, load_codec, next_counter
 from firmware_model.config import ConfigError, build
+from tests.conftest import nominal_input_signals
 
 PERIOD_S = 0.001     # GenMsgCycleTime of the three input frames
 TIMEOUT_PERIODS = 3.0
 ERROR_LIMIT = 5
 T0 = 1000.0          # any epoch: the logic only uses differences
 
-NOMINAL = {
-    "BODY_ACC": {"SprungAccZ_mps2": 0.5},
-    "WHEEL_NODE": {"UnsprungAccZ_mps2": -1.0, "SuspDeflection_m": 0.01},
-    "ACT_DRIVE": {"DriveEnabled": 1, "TorqueLimited": 0, "PowerLimited": 0, "SpeedLimited": 0,
-                  "SlAngle_rad": 1.5, "SlSpeed_radps": 0.0, "OverTemp": 0, "DriveFault": 0},
-}
+NOMINAL = nominal_input_signals(1.5)
 
 
 @functools.cache
