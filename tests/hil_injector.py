@@ -6,8 +6,10 @@ thing on every frame of BODY_ACC:
 * ``counter``: the alive counter frozen;
 * ``range``: the acceleration raw code set beyond the DBC range, with a correct CRC.
 
-Run as a process (the HIL plan's simulator command):
-``python tests/hil_injector.py BUS_YAML DURATION_S FAULT START_S END_S``.
+The window is timed from the first ACTIVE command the injector hears, so a daemon slow to
+start on a loaded machine still meets the fault in ACTIVE. Run as a process (the HIL plan's
+simulator command): ``python tests/hil_injector.py BUS_YAML MAX_DURATION_S FAULT START_S END_S``
+(START_S/END_S after ACTIVE; the run ends TAIL_S after the window, or at MAX_DURATION_S).
 """
 
 from __future__ import annotations
@@ -27,10 +29,11 @@ PERIOD_S = 1e-3
 SPRUNG_ACC_M_S2 = 1.0          # constant input: the controller answers with a non-zero command
 EXO_OFFSET_DEG = 90.0          # the SL sits at the exogenous command
 OUT_OF_RANGE_RAW = 0x7FFF      # 65.5 m/s² at 0.002 m/s² per bit, beyond the DBC's ±50
+TAIL_S = 1.0                   # valid traffic after the window: the daemon recovers on record
 
 
 def main() -> int:
-    bus_yaml, duration_s, fault, start_s, end_s = sys.argv[1], float(sys.argv[2]), sys.argv[3], float(
+    bus_yaml, max_duration_s, fault, start_s, end_s = sys.argv[1], float(sys.argv[2]), sys.argv[3], float(
         sys.argv[4]), float(sys.argv[5])
     cfg = yaml.safe_load(Path(bus_yaml).read_text())
     iface = cfg["interface"]
@@ -44,11 +47,22 @@ def main() -> int:
     }
     counters = dict.fromkeys(values, 0)
     spec = codec.frame("BODY_ACC")
+    cmd_id = codec.frame("SAVGS_CMD").frame_id
+    active = {v: k for k, v in codec.choices("SAVGS_CMD", "Mode").items()}["ACTIVE"]
     with can.Bus(interface=iface, fd=cfg.get("fd", False), **cfg[iface]) as bus:
         t0 = time.monotonic()
+        t_active = None
         k = 0
-        while (elapsed := time.monotonic() - t0) < duration_s:
-            in_fault = start_s <= elapsed < end_s
+        while (now := time.monotonic()) - t0 < max_duration_s:
+            while t_active is None and (msg := bus.recv(timeout=0.0)) is not None:
+                if msg.arbitration_id == cmd_id:
+                    decoded = codec.decode(msg)
+                    if decoded.usable and int(decoded.signals["Mode"]) == active:
+                        t_active = now
+            since = None if t_active is None else now - t_active
+            if since is not None and since >= end_s + TAIL_S:
+                break
+            in_fault = since is not None and start_s <= since < end_s
             for name, signals in values.items():
                 data = bytearray(codec.encode_data(name, signals, counters[name]))
                 if name == "BODY_ACC" and in_fault:

@@ -87,8 +87,8 @@ def test_kill_and_restart_the_simulator(tmp_path, artifact_path):
 
 @pytest.mark.parametrize("fault", ["crc", "counter", "range"])
 def test_bad_frames_are_never_used(tmp_path, artifact_path, fault):
-    start_s, end_s = 4.0, 4.5
-    template = (sys.executable, str(INJECTOR), "{bus_yaml}", "6.0", fault, repr(start_s), repr(end_s))
+    start_s, end_s = 1.0, 1.5           # after the daemon's first ACTIVE command
+    template = (sys.executable, str(INJECTOR), "{bus_yaml}", "60.0", fault, repr(start_s), repr(end_s))
     run = run_hil(_request(tmp_path, artifact_path, sim_cmd_template=template))
     rows = _frames(run.record_path)
     cmds = _commands(rows)
