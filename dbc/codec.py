@@ -1,9 +1,13 @@
 """Encode and decode the frames of ``savgs.dbc`` with AUTOSAR E2E profile 2 protection.
 
 One job: turn physical signal values into CAN frames and back, exactly as the wire
-contract (``savgs.dbc``, DESIGN.md §5) says. Scaling and packing are cantools'; the CRC is
-``cantools.autosar.end_to_end`` (AUTOSAR E2E profile 2: CRC-8/H2F in byte 0 over bytes
-1..DLC-1 followed by ``DataIDList[counter]``, 4-bit alive counter in byte 1 bits 0-3).
+contract (``savgs.dbc``, DESIGN.md §5) says. Scaling and packing are cantools'. The E2E
+protection is AUTOSAR profile 2: CRC-8/H2F in byte 0 over bytes 1..DLC-1 followed by
+``DataIDList[counter]``, 4-bit alive counter in byte 1 bits 0-3 — the exact layout of
+``cantools.autosar.end_to_end.compute_profile2_crc``, with the CRC from ``fastcrc``
+(``crc8.autosar``, compiled) instead of cantools' ``crccheck`` (bit-serial Python: 4.4 µs
+per frame here against 0.05 µs, a third of a daemon cycle). Tests hold the two equal on
+random payloads and every data ID (tests/test_dbc.py).
 
 Data IDs. Profile 2 does not transmit the data ID: sender and receiver share a 16-entry
 ``DataIDList`` per frame, indexed by the counter. The list is part of the contract and sits
@@ -36,9 +40,9 @@ from typing import Any, NamedTuple
 
 import can
 import cantools
-from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
+from fastcrc import crc8
 
 # The wire contract shipped beside this module.
 DEFAULT_DBC_PATH = Path(__file__).with_name("savgs.dbc")
@@ -125,6 +129,12 @@ class Decoded(NamedTuple):
 def next_counter(counter: int) -> int:
     """The E2E profile 2 alive counter after ``counter``: 0..15, wrapping 15 -> 0."""
     return (counter + 1) % COUNTER_MODULO
+
+
+def profile2_crc(payload: bytes, data_id: int) -> int:
+    """E2E profile 2 CRC of a payload (its byte 0 not covered) under ``data_id``: the same
+    value as ``cantools.autosar.end_to_end.compute_profile2_crc(payload, data_id)``."""
+    return crc8.autosar(payload[1:] + bytes((data_id,)))
 
 
 def data_id_list(base: int) -> tuple[int, ...]:
@@ -224,10 +234,8 @@ class Codec:
                 raise EncodeError(name, sig, f"{value!r} outside the physical range [{lo}, {hi}]")
             values[sig] = value
         payload = frame.message.encode(values, scaling=True, padding=False, strict=False)
-        protected = apply_profile2_crc(payload, frame.data_ids[counter])
-        if protected is None:  # cannot happen for DLC >= 2, which loading enforces
-            raise EncodeError(name, None, "payload too short for E2E profile 2")
-        return bytes(protected)
+        # DLC >= 2 is enforced when the DBC is loaded, so there is always a CRC byte.
+        return bytes((profile2_crc(payload, frame.data_ids[counter]),)) + payload[1:]
 
     def decode(self, msg: can.Message) -> Decoded:
         """Decode a received message; problems are reported in the result, never raised."""
@@ -260,7 +268,7 @@ class Codec:
 
     def _decode_checked(self, frame: _Frame, data: bytes) -> Decoded:
         counter = data[COUNTER_BYTE] & COUNTER_MASK
-        crc_ok = bool(check_profile2_crc(data, frame.data_ids[counter]))
+        crc_ok = data[CRC_BYTE] == profile2_crc(data, frame.data_ids[counter])
         signals = frame.message.decode(data, decode_choices=False, scaling=True)
         del signals[CRC_SIGNAL], signals[COUNTER_SIGNAL]
         bad = [sig for sig, lo, hi in frame.decode_bounds if not lo <= signals[sig] <= hi]

@@ -11,7 +11,7 @@ exact inversion takes a Newton loop that does not fit a 1 ms budget in Python.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import brentq
@@ -63,6 +63,17 @@ class AlphaMap:
     travel_m: np.ndarray
     theta_sl_rad: np.ndarray
     alpha_m_per_rad: np.ndarray  # shape (len(travel_m), len(theta_sl_rad))
+    # The same table as Python floats: numpy scalar arithmetic made a lookup ~30 µs, a
+    # quarter of the firmware step; plain floats take ~1 µs.
+    _rows: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False)
+    _grid: tuple[float, float, float, float] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        n_i, n_j = self.alpha_m_per_rad.shape
+        tr, th = self.travel_m, self.theta_sl_rad
+        object.__setattr__(self, "_rows", tuple(tuple(row) for row in self.alpha_m_per_rad.tolist()))
+        object.__setattr__(self, "_grid", (float(tr[0]), (n_i - 1) / float(tr[-1] - tr[0]),
+                                           float(th[0]), (n_j - 1) / float(th[-1] - th[0])))
 
     @classmethod
     def build(cls, corner: CornerDesign, n_travel: int, n_theta: int, theta_range_rad: tuple[float, float]
@@ -78,13 +89,14 @@ class AlphaMap:
 
     def lookup(self, travel_m: float, theta_sl_rad: float) -> float:
         """Bilinear interpolation, clamped to the table's edges (pure float code)."""
-        tr, th, tab = self.travel_m, self.theta_sl_rad, self.alpha_m_per_rad
-        n_i, n_j = tab.shape
-        fi = (travel_m - tr[0]) / (tr[-1] - tr[0]) * (n_i - 1)
-        fj = (theta_sl_rad - th[0]) / (th[-1] - th[0]) * (n_j - 1)
-        fi = min(max(fi, 0.0), n_i - 1.000000001)
-        fj = min(max(fj, 0.0), n_j - 1.000000001)
+        rows = self._rows
+        tr0, per_travel, th0, per_theta = self._grid
+        top_i, top_j = len(rows) - 1.000000001, len(rows[0]) - 1.000000001
+        fi = (travel_m - tr0) * per_travel
+        fj = (theta_sl_rad - th0) * per_theta
+        fi = min(max(fi, 0.0), top_i)
+        fj = min(max(fj, 0.0), top_j)
         i, j = int(fi), int(fj)
         di, dj = fi - i, fj - j
-        row0, row1 = tab[i], tab[i + 1]
-        return float((1 - di) * ((1 - dj) * row0[j] + dj * row0[j + 1]) + di * ((1 - dj) * row1[j] + dj * row1[j + 1]))
+        row0, row1 = rows[i], rows[i + 1]
+        return (1 - di) * ((1 - dj) * row0[j] + dj * row0[j + 1]) + di * ((1 - dj) * row1[j] + dj * row1[j + 1])

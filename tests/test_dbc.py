@@ -10,7 +10,9 @@ from pathlib import Path
 
 import can
 import pytest
-from cantools.autosar.end_to_end import apply_profile2_crc, compute_profile2_crc
+from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc, compute_profile2_crc
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dbc.codec import (
     COUNTER_MODULO,
@@ -21,6 +23,7 @@ from dbc.codec import (
     load_codec,
     load_database,
     next_counter,
+    profile2_crc,
 )
 
 # A typical in-range value set per frame (physical units as in the signal names).
@@ -107,6 +110,20 @@ def test_cantools_crc_is_autosar_crc8h2f() -> None:
     for hexdata, crc in CRC8H2F_CHECK.items():
         data = bytes.fromhex(hexdata.replace(" ", ""))
         assert compute_profile2_crc(b"\x00" + data[:-1], data[-1]) == crc
+
+
+@settings(max_examples=500, deadline=None)
+@given(payload=st.binary(min_size=2, max_size=8), data_id=st.integers(0, 255))
+def test_codec_crc_is_cantools_profile2_crc(payload: bytes, data_id: int) -> None:
+    # The codec's compiled CRC must be cantools' E2E profile 2 CRC, bit for bit.
+    assert profile2_crc(payload, data_id) == compute_profile2_crc(payload, data_id)
+
+
+def test_codec_frames_pass_cantools_e2e_check(codec: Codec) -> None:
+    for name, signals in EXAMPLES.items():
+        for counter in range(COUNTER_MODULO):
+            data = codec.encode_data(name, signals, counter)
+            assert check_profile2_crc(data, codec.frame(name).data_ids[counter])
 
 
 # --- round trips and quantisation --------------------------------------------------------
