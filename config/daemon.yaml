@@ -27,7 +27,13 @@ scheduler:
   # (free-running: sensor-to-command p50 363-850 us, depending on the start). 300 us leaves the
   # simulator's sample-to-bus time (wake-up, plant steps, encode, send: p50 ~210 us here) before the
   # daemon drains the bus; aligned, sensor-to-command p50 is 236-275 us (README). null: free-running.
-  phase_us: 300.0
+  phase_us: 150.0
+  # Input wait (issue 5): a simulator that sent late (VM stalls: > 300 us on ~1 % of cycles here) made
+  # the cycle run on last period's frames, so sensor-to-command p99 was > 1 ms. After the drain at the
+  # deadline the daemon now blocks on the bus up to this many periods (0.35 = 350 us at 1 kHz, 175 us at
+  # 2 kHz) for a frame of each input not yet heard from, then runs with what it has. phase + wait must
+  # stay below the period (checked). 0: never wait.
+  input_wait_periods: 0.6
 
 realtime:
   # Each item degrades to a warning where not permitted (no root / CAP_SYS_NICE / memlock limit).

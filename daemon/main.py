@@ -1,8 +1,11 @@
 """The ECU daemon process: config, bus, RT setup, the fixed-rate loop, clean shutdown.
 
 One job: run ``EcuCore`` on a real bus in real time (DESIGN.md §6, issue 4 item 2,
-issue 5 items 1-2). Each cycle drains the bus without blocking (at most
-``max_frames_per_cycle`` frames, oldest first), stamps the cycle with ``time.time()``
+issue 5 items 1-2). Each cycle drains the bus (at most ``max_frames_per_cycle`` frames,
+oldest first) — without blocking, except that with ``scheduler.input_wait_periods`` it
+blocks on the bus up to that many periods after the wake-up for a frame of every input it has not heard
+from this cycle (a simulator that sent late is then used at once, not a period later;
+``input_wait_expired`` counts the cycles whose wait ran out) — stamps the cycle with ``time.time()``
 *after* draining — the timebase of the frames' kernel timestamps (socketcan,
 udp_multicast: CLOCK_REALTIME), never the time a frame was read — calls
 ``EcuCore.cycle`` and sends what it returns. Deadlines are CLOCK_MONOTONIC (scheduler.py).
@@ -10,7 +13,8 @@ udp_multicast: CLOCK_REALTIME), never the time a frame was read — calls
 Per cycle the loop records into ``daemon.timing``: wake lateness and compute time (the
 scheduler), and on cycles where the controller ran, each input's age at use
 (``now_s - frame timestamp``) and sensor-to-command latency (newest used frame's
-timestamp to the ``time.time()`` after the command was sent). The run summary also gives
+timestamp to the ``time.time()`` right after SAVGS_CMD was sent; once per sensor sample,
+see daemon/timing.py). The run summary also gives
 the loop's CPU use (``cpu_percent``: process CPU time over wall time of the loop, percent
 of one core; issue 5 acceptance) and, with ``scheduler.phase_us``, the phase the
 deadlines were put at on the CLOCK_REALTIME grid (scheduler.py).
@@ -166,15 +170,16 @@ def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: 
 
 
 def check_phase(config: DaemonConfig) -> int | None:
-    """``scheduler.phase_us`` in ns, refused unless it lies within one period; None if unset."""
+    """``scheduler.phase_us`` in ns, refused unless it and the input wait after it lie within
+    one period; None if unset."""
     phase_us = config.scheduler.phase_us
-    if phase_us is None:
-        return None
     period_us = US_PER_S / config.rate_hz
-    if not phase_us < period_us:
-        raise DaemonError(f"scheduler.phase_us {phase_us:g} us must be below the period {period_us:g} us "
-                          f"at rate_hz {config.rate_hz:g}")
-    return round(phase_us * NS_PER_US)
+    wait_us = config.scheduler.input_wait_periods * period_us
+    if not (phase_us or 0.0) + wait_us < period_us:
+        raise DaemonError(f"scheduler.phase_us {phase_us or 0:g} us + the input wait {wait_us:g} us "
+                          f"(input_wait_periods {config.scheduler.input_wait_periods:g}) must stay below "
+                          f"the period {period_us:g} us at rate_hz {config.rate_hz:g}")
+    return None if phase_us is None else round(phase_us * NS_PER_US)
 
 
 def _stderr(line: str) -> None:
@@ -253,10 +258,10 @@ def _record_meta(recorder: _Recorder, *, config: DaemonConfig, config_path: str 
 
 
 class _LoopCounters:
-    __slots__ = ("loop_faults", "rx_errors", "tx_errors")
+    __slots__ = ("input_wait_expired", "loop_faults", "rx_errors", "tx_errors")
 
     def __init__(self) -> None:
-        self.rx_errors = self.tx_errors = self.loop_faults = 0
+        self.rx_errors = self.tx_errors = self.loop_faults = self.input_wait_expired = 0
 
 
 def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: str | Path = DEFAULT_BUS_PATH, *,
@@ -306,7 +311,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         bus = open_bus(bus_config)
         period_ns = round(NS_PER_S / config.rate_hz)
         end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
-        body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters, recorder)
+        body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters, recorder,
+                          config.scheduler.input_wait_periods / config.rate_hz)
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
@@ -336,6 +342,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "rate_hz": config.rate_hz,
         "wait": config.scheduler.wait,
         "phase_us": config.scheduler.phase_us,
+        "input_wait_periods": config.scheduler.input_wait_periods,
+        "input_wait_expired": counters.input_wait_expired,
         "duration_s": elapsed_s,
         "cpu_s": cpu_s,
         "cpu_percent": PERCENT * cpu_s / elapsed_s if elapsed_s > 0 else 0.0,
@@ -370,44 +378,55 @@ def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> N
 
 
 def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: int,
-               counters: _LoopCounters, recorder: _Recorder | None = None) -> Callable[[], None]:
+               counters: _LoopCounters, recorder: _Recorder | None = None,
+               input_wait_s: float = 0.0) -> Callable[[], None]:
     """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle).
     With ``recorder``: the drained frames, then the produced ones, go to the log (not
-    recording costs one ``is None`` test per cycle and per produced batch)."""
+    recording costs one ``is None`` test per cycle and per produced batch). With
+    ``input_wait_s``: the drain blocks up to that long for the inputs not yet heard from."""
     frames: list[can.Message] = []
-    recv, send, cycle, wall = bus.recv, bus.send, core.cycle, time.time
+    recv, send, cycle, wall, clock = bus.recv, bus.send, core.cycle, time.time, time.monotonic
     drained = recorder.drained if recorder is not None else None
     produced = recorder.produced if recorder is not None else None
     inputs = core.validity.inputs
     n_inputs = range(len(inputs))
+    # one bit per input frame ID: the cycle has heard from every input when all bits are set
+    input_bit = {state.frame_id: 1 << i for i, state in enumerate(inputs)}.get
+    all_inputs = (1 << len(inputs)) - 1
     ns = NS_PER_S
 
     def body() -> None:
         try:
             frames.clear()
+            heard = 0
+            wait_until = clock() + input_wait_s
             try:
                 while len(frames) < max_frames:
-                    msg = recv(0.0)
+                    timeout = wait_until - clock() if heard != all_inputs else 0.0
+                    msg = recv(timeout if timeout > 0.0 else 0.0)
                     if msg is None:
                         break
                     frames.append(msg)
+                    heard |= input_bit(msg.arbitration_id, 0)
             except Exception:
                 counters.rx_errors += 1
+            if input_wait_s and heard != all_inputs:
+                counters.input_wait_expired += 1
             now_s = wall()
             out = cycle(now_s, frames)
+            cmd_sent_s = math.nan
             for msg in out:
                 try:
                     send(msg)
                 except Exception:
                     counters.tx_errors += 1
+                if math.isnan(cmd_sent_s):   # SAVGS_CMD comes first: its send time, not SAVGS_STATUS's
+                    cmd_sent_s = wall()
             if drained is not None:
                 drained(frames)
                 produced(out)
             if core.stepped:
-                sent_s = wall()
-                newest_s = core.newest_input_timestamp_s
-                if math.isfinite(newest_s):
-                    timing.record_sensor_to_cmd(int((sent_s - newest_s) * ns))
+                timing.record_command(core.newest_input_timestamp_s, cmd_sent_s)
                 for i in n_inputs:
                     timing.record_input_age(i, int((now_s - inputs[i].timestamp_s) * ns))
         except Exception:  # never out of the loop: SAFE, counted, zero speed

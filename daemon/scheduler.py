@@ -82,6 +82,9 @@ class SchedulerConfig:
     spin_margin_us: float = bounded(gt=0, unit="us", default=200.0)
     # Deadlines at k * period + phase_us on the CLOCK_REALTIME grid (module docstring); None: free-running.
     phase_us: float | None = bounded(ge=0, unit="us", default=None)
+    # After the wake-up drain, block on the bus up to this many periods for a frame of every input
+    # not yet heard from this cycle (daemon/main.py); 0: never wait, the cycle runs on what has arrived.
+    input_wait_periods: float = bounded(ge=0, lt=1, default=0.0)
 
 
 @dataclass(frozen=True)

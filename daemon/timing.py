@@ -16,6 +16,11 @@ Conventions:
   smallest sample (for 1 µs bins the value truncated to whole µs, as cyclictest reports),
   never more than the exact maximum; if that sample is in the overflow bin the exact
   maximum is returned (an upper bound, and the ``overflow`` count says so).
+- Sensor-to-command latency is per sensor sample: from the newest input frame's bus
+  timestamp to the send time of the first command computed from it. A cycle that steps the
+  controller on no newer input than the previous command's (the inputs did not arrive in
+  time) is counted in ``reused_input_cycles`` instead; how stale its inputs were is in the
+  input-age histograms.
 - A *miss* is a wake-up later than ``miss_threshold_us``; ``miss_per_million`` is misses
   per million wake-ups. Skipped deadlines (the scheduler skips after an overrun, never
   catches up) are counted separately in ``skipped``.
@@ -39,6 +44,7 @@ from firmware_model.atomic import write_text
 from firmware_model.config import bounded
 
 NS_PER_US = 1000
+NS_PER_S = 1_000_000_000
 US_PER_S = 1e6
 PER_MILLION = 1e6
 # Percentiles reported everywhere (DESIGN.md §8 keys p50, p99, p999, max).
@@ -192,7 +198,7 @@ class CycleTiming:
     """All timing figures of one daemon run.
 
     The scheduler calls ``record_wake``, ``record_compute``, ``record_overrun`` and
-    ``end_cycle``; the cycle body calls ``record_sensor_to_cmd`` and ``record_input_age``.
+    ``end_cycle``; the cycle body calls ``record_command`` and ``record_input_age``.
     ``status`` is the summary of the last completed window of ``status_window_cycles``.
     """
 
@@ -213,6 +219,8 @@ class CycleTiming:
         self.misses = 0
         self.overruns = 0
         self.skipped = 0
+        self.reused_input_cycles = 0
+        self._last_sample_s = -math.inf
         self.status = NO_STATUS_TIMING
         self._trace_n = config.trace_cycles
         self._trace_deadline = array(TRACE_TYPECODE, bytes(array(TRACE_TYPECODE).itemsize * self._trace_n))
@@ -240,6 +248,18 @@ class CycleTiming:
             self._trace_s2c[self.cycles] = latency_ns
         self.sensor_to_cmd.record_ns(latency_ns)
         self._win_s2c.record_ns(latency_ns)
+
+    def record_command(self, newest_input_s: float, sent_s: float) -> None:
+        """A command sent at ``sent_s`` from inputs whose newest bus timestamp is
+        ``newest_input_s`` (same timebase): the sample's sensor-to-command latency if it had no
+        command yet, else one more reused-input cycle (module docstring)."""
+        if not math.isfinite(newest_input_s):
+            return
+        if newest_input_s <= self._last_sample_s:
+            self.reused_input_cycles += 1
+            return
+        self._last_sample_s = newest_input_s
+        self.record_sensor_to_cmd(int((sent_s - newest_input_s) * NS_PER_S))
 
     def record_input_age(self, index: int, age_ns: int) -> None:
         """Age of input ``index`` (bus timestamp to the cycle time) when the cycle used it."""
@@ -287,6 +307,7 @@ class CycleTiming:
             "miss_per_million": self.miss_per_million,
             "overruns": self.overruns,
             "skipped": self.skipped,
+            "reused_input_cycles": self.reused_input_cycles,
         }
 
     def trace(self) -> dict[str, list[int]]:

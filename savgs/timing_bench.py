@@ -617,6 +617,8 @@ def run_bench(req: BenchRequest, log: Log = _stderr) -> dict[str, Any]:
     s2c_trace = [v for v in daemon_timing.get("trace", {}).get("sensor_to_command_ns", []) if v != TRACE_NONE]
     report["daemon"] = {
         "wait": summary["wait"], "phase_us": summary.get("phase_us"), "duration_s": summary["duration_s"],
+        "input_wait_periods": summary["input_wait_periods"], "input_wait_expired": summary["input_wait_expired"],
+        "reused_input_cycles": timing["reused_input_cycles"],
         "misses": timing["misses"], "miss_threshold_us": miss_threshold_us, "overruns": timing["overruns"],
         "skipped": timing["skipped"], "compute_us": timing["compute_us"], "input_age_us": timing["input_age_us"],
         "sensor_to_command_samples": len(s2c_trace), "ecu_state_cycles": summary["ecu"]["cycles_in_state"],

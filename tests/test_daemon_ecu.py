@@ -12,6 +12,8 @@ import argparse
 import dataclasses
 import functools
 import math
+import threading
+import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -25,9 +27,19 @@ from hypothesis import strategies as st
 
 from daemon.bus import BusSetupError, check_netdev, load_bus_config, open_bus
 from daemon.ecu import ControlInputs, EcuConfig, EcuCore
-from daemon.main import DaemonConfig, DaemonError, check_bus_load, load_daemon_config, make_control_law, run_daemon
+from daemon.main import (
+    DaemonConfig,
+    DaemonError,
+    _LoopCounters,
+    _make_body,
+    check_bus_load,
+    check_phase,
+    load_daemon_config,
+    make_control_law,
+    run_daemon,
+)
 from daemon.state import State
-from daemon.timing import StatusTiming
+from daemon.timing import CycleTiming, StatusTiming
 from daemon.validity import InputConfig
 from dbc.codec import Codec, load_codec, next_counter
 from firmware_model.config import ConfigError
@@ -596,3 +608,66 @@ def test_sigterm_stops_the_daemon_process_cleanly(tmp_path: Path) -> None:
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["stop_reason"] == "SIGTERM" and summary["ecu"]["state"] == "SAFE"
     assert summary["ecu"]["internal_faults"] == 0 and summary["loop_faults"] == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# input wait (daemon/main.py _make_body, scheduler.input_wait_periods)
+
+def _body_on_virtual_bus(input_wait_s: float, late_frame: bool) -> tuple[EcuCore, Any]:
+    """Two inputs already on the bus; the third sent by another thread once the body blocks
+    (``late_frame``) or never. Returns the core after one body call and the loop counters."""
+    channel = f"wait_test_{uuid.uuid4().hex}"
+    daemon_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    node = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    cfg = daemon_config()
+    core = EcuCore(cfg.ecu, codec(), PropLaw(), rate_hz=RATE_HZ)
+    counters = _LoopCounters()
+    body = _make_body(core, CycleTiming(cfg.timing, tuple(cfg.ecu.inputs)), daemon_bus, 64, counters,
+                      input_wait_s=input_wait_s)
+    names = list(NOMINAL)
+    now = time.time()
+    for name in names[:-1]:
+        node.send(codec().encode(name, NOMINAL[name], 0, now))
+    sender = None
+    if late_frame:
+        def send_late() -> None:
+            time.sleep(0.02)   # well inside the wait below, long after the body started waiting
+            node.send(codec().encode(names[-1], NOMINAL[names[-1]], 0, time.time()))
+        sender = threading.Thread(target=send_late)
+        sender.start()
+    try:
+        body()
+    finally:
+        if sender is not None:
+            sender.join()
+        node.shutdown()
+        daemon_bus.shutdown()
+    return core, counters
+
+
+def _heard(core: EcuCore) -> dict[str, bool]:
+    return {s.name: math.isfinite(s.seen_timestamp_s) for s in core.validity.inputs}
+
+
+def test_input_wait_takes_a_late_frame_into_this_cycle() -> None:
+    core, counters = _body_on_virtual_bus(input_wait_s=2.0, late_frame=True)
+    assert all(_heard(core).values()) and counters.input_wait_expired == 0
+
+
+def test_without_input_wait_a_late_frame_waits_for_the_next_cycle() -> None:
+    core, counters = _body_on_virtual_bus(input_wait_s=0.0, late_frame=True)
+    heard = _heard(core)
+    assert heard[list(NOMINAL)[-1]] is False and sum(heard.values()) == len(NOMINAL) - 1
+
+
+def test_input_wait_ends_and_is_counted_when_an_input_stays_silent() -> None:
+    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False)
+    assert counters.input_wait_expired == 1 and core.commands_built == 1
+
+
+def test_phase_plus_input_wait_must_lie_within_the_period(tmp_path: Path) -> None:
+    data = yaml.safe_load(DAEMON_YAML.read_text())
+    data["scheduler"].update(phase_us=300.0, input_wait_periods=0.7)
+    path = write_yaml(tmp_path / "daemon.yaml", data)
+    with pytest.raises(DaemonError, match=r"phase_us 300 us \+ the input wait 700 us"):
+        check_phase(load_daemon_config(path))

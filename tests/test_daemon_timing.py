@@ -95,6 +95,17 @@ def test_misses_per_million_and_threshold_is_strict() -> None:
     assert t.miss_per_million == pytest.approx(3000.0)
 
 
+def test_sensor_to_command_counts_each_sample_once() -> None:
+    t = CycleTiming(config(), ("A",))
+    t.record_command(10.0, 10.000_120)           # new sample: 120 µs
+    t.record_command(10.0, 10.001_130)           # same sample again (inputs late): reused, no latency
+    t.record_command(10.001_9, 10.002_05)        # newer sample: 150 µs
+    t.record_command(float("nan"), 10.003)       # no input at all: neither
+    assert t.sensor_to_cmd.count == 2 and t.reused_input_cycles == 1
+    assert t.sensor_to_cmd.percentile_us(1.0) == 150.0
+    assert t.summary()["reused_input_cycles"] == 1
+
+
 def test_status_window_publishes_the_last_completed_window() -> None:
     t = CycleTiming(config(status_window_cycles=10), ("A",))
     for i in range(10):

@@ -188,7 +188,7 @@ def test_status_frame_carries_the_timing_summary_of_the_run() -> None:
         out = core.cycle(now_s, frames)
         clock.now_ns += int(rng.integers(30 * US, 90 * US))       # compute and send
         if core.stepped:
-            timing.record_sensor_to_cmd(round((T0_S + clock.now_ns / 1e9 - core.newest_input_timestamp_s) * 1e9))
+            timing.record_command(core.newest_input_timestamp_s, T0_S + clock.now_ns / 1e9)
         for msg in out[1:]:
             statuses.append((timing.cycles, codec.decode(msg).signals))
             published.append(timing.status)
