@@ -145,11 +145,14 @@ def data_id_list(base: int) -> tuple[int, ...]:
 class _Frame:
     """Per-frame cache so encode/decode do no look-ups by name or attribute."""
 
-    __slots__ = ("bounds", "data_ids", "decode_bounds", "keys", "message", "spec")
+    __slots__ = ("bounds", "data_ids", "decode", "decode_bounds", "dlc", "keys", "message",
+                 "name", "spec")
 
     def __init__(self, message: DbcMessage, spec: FrameSpec) -> None:
         self.message = message
         self.spec = spec
+        self.name, self.dlc = spec.name, spec.dlc
+        self.decode = message.decode_simple
         self.data_ids = spec.data_ids
         self.keys = frozenset(spec.ranges)
         self.bounds = tuple((name, lo, hi) for name, (lo, hi) in spec.ranges.items())
@@ -245,15 +248,14 @@ class Codec:
         if frame is None or msg.is_extended_id:
             kind = "extended" if msg.is_extended_id else "standard"
             return Decoded(None, {}, None, False, f"unknown {kind} frame ID 0x{msg.arbitration_id:X}")
-        name = frame.spec.name
         if msg.is_remote_frame:
-            return Decoded(name, {}, None, False, "remote frame")
+            return Decoded(frame.name, {}, None, False, "remote frame")
         if msg.is_fd:
-            return Decoded(name, {}, None, False, "CAN FD frame on a classic CAN contract")
+            return Decoded(frame.name, {}, None, False, "CAN FD frame on a classic CAN contract")
         data = msg.data
-        if msg.dlc != frame.spec.dlc or len(data) != frame.spec.dlc:
-            return Decoded(name, {}, None, False,
-                           f"DLC {msg.dlc} ({len(data)} data bytes), expected {frame.spec.dlc}")
+        if msg.dlc != frame.dlc or len(data) != frame.dlc:
+            return Decoded(frame.name, {}, None, False,
+                           f"DLC {msg.dlc} ({len(data)} data bytes), expected {frame.dlc}")
         return self._decode_checked(frame, bytes(data))
 
     def decode_data(self, frame_id: int, data: bytes) -> Decoded:
@@ -269,10 +271,13 @@ class Codec:
     def _decode_checked(self, frame: _Frame, data: bytes) -> Decoded:
         counter = data[COUNTER_BYTE] & COUNTER_MASK
         crc_ok = data[CRC_BYTE] == profile2_crc(data, frame.data_ids[counter])
-        signals = frame.message.decode(data, decode_choices=False, scaling=True)
+        signals = frame.decode(data, decode_choices=False, scaling=True)
         del signals[CRC_SIGNAL], signals[COUNTER_SIGNAL]
-        bad = [sig for sig, lo, hi in frame.decode_bounds if not lo <= signals[sig] <= hi]
-        return Decoded(frame.spec.name, signals, counter, crc_ok, None, tuple(bad))
+        bad: tuple[str, ...] = ()
+        for sig, lo, hi in frame.decode_bounds:
+            if not lo <= signals[sig] <= hi:
+                bad += (sig,)
+        return Decoded(frame.name, signals, counter, crc_ok, None, bad)
 
     def _frame(self, name: str) -> _Frame:
         try:
