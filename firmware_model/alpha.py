@@ -69,11 +69,16 @@ class AlphaMap:
     _grid: tuple[float, float, float, float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        for table in (self.travel_m, self.theta_sl_rad, self.alpha_m_per_rad):
+            table.flags.writeable = False
         n_i, n_j = self.alpha_m_per_rad.shape
         tr, th = self.travel_m, self.theta_sl_rad
         object.__setattr__(self, "_rows", tuple(tuple(row) for row in self.alpha_m_per_rad.tolist()))
         object.__setattr__(self, "_grid", (float(tr[0]), (n_i - 1) / float(tr[-1] - tr[0]),
                                            float(th[0]), (n_j - 1) / float(th[-1] - th[0])))
+
+    def __deepcopy__(self, memo: dict[int, object]) -> AlphaMap:
+        return self   # immutable: a copy of a controller (replay snapshots) shares the table
 
     @classmethod
     def build(cls, corner: CornerDesign, n_travel: int, n_theta: int, theta_range_rad: tuple[float, float]

@@ -56,18 +56,23 @@ recorder but seen by the daemon (E2E counter gaps: ``recorder_gaps``) cannot be 
 log that starts after the daemon did cannot reproduce its controller state; more than 15
 consecutive lost commands alias in the 4-bit counter. Comparison is after DBC decoding,
 signal by signal, |a-b| <= max(tol, tol*max(|a|,|b|)); E2E CRC and counters are never
-compared, nor SAVGS_STATUS's timing fields (``IGNORED_SIGNALS``).
+compared, nor SAVGS_STATUS's timing fields (``IGNORED_SIGNALS``). Payloads equal apart from
+the CRC and counter decode equal, so only frames whose payloads differ are decoded.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
+import gc
 import math
 import time
+from bisect import bisect_right
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import accumulate
 from pathlib import Path
 from typing import Any
 
@@ -75,7 +80,7 @@ import can
 
 from daemon.ecu import ACT_DRIVE, BODY_ACC, CMD_FRAME, STATUS_FRAME, WHEEL_NODE, ControlLaw, EcuConfig, EcuCore
 from daemon.state import State
-from dbc.codec import COUNTER_MODULO, Codec, Decoded
+from dbc.codec import COUNTER_MASK, COUNTER_MODULO, Codec, Decoded
 
 SENSOR_FRAMES = (BODY_ACC, WHEEL_NODE, ACT_DRIVE)
 SUPPORTED_SUFFIXES = (".log", ".asc", ".blf")
@@ -89,8 +94,10 @@ CYCLE_LEAD_S = 1e-6              # an instant just after a frame's arrival
 HIL_CYCLE_LATENCY_S = 70e-6
 DEFAULT_WINDOW_S = 400e-6
 LOOKAHEAD_CYCLES = 5            # rule 3: cycles run after a candidate to choose between candidates that match
-CHECKPOINT_CYCLES = 25           # snapshot of the replay state every this many cycles (evidence re-runs)
+CHECKPOINT_CYCLES = 25           # rule 3 re-runs: checkpoint spacing after a search, doubled at each checkpoint since
+MAX_CHECKPOINT_CYCLES = 800      # ... up to this (a replay that never searches, e.g. SIL: ~80 snapshots a minute)
 MAX_LISTED_MISMATCHES = 100      # mismatch rows kept in the result (all are counted)
+RECORDED_CACHE = 64              # decoded recorded frames kept: a search compares a few cycles' commands many times
 BYTE_CRC, BYTE_COUNTER = 0, 1     # E2E profile 2 layout (dbc/codec.py)
 COUNTER_NIBBLE_CLEAR = 0xF0      # byte 1 without the alive counter
 STATUS_SIGNALS_TIMING = ("WakeLateP99_us", "WakeLateMax_us", "SensorToCmdP99_us", "OverrunCount")
@@ -102,6 +109,20 @@ PERCENT = 100.0
 
 class ReplayError(ValueError):
     """The log cannot be replayed: one line naming the file, the problem and where in the file."""
+
+
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off inside the block (restored after), as the daemon runs
+    (config/daemon.yaml ``gc_disable``): reading and replaying make no reference cycles, but every full
+    collection walks the whole log (measured on a 60 s log: ~0.13 s of its read, ~0.3 s of its replay)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 # ----------------------------------------------------------------------------- the log
@@ -166,8 +187,8 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
     reader = None
     try:
         reader = can.LogReader(str(p))
-        for msg in reader:
-            messages.append(msg)
+        with gc_paused():
+            messages.extend(reader)
     except Exception as exc:  # python-can raises ValueError, IndexError, struct/zlib errors on bad input
         n = len(messages)
         pos = lines[n] if lines is not None and n < len(lines) else n + 1
@@ -179,16 +200,11 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
     if not messages:
         raise ReplayError(f"{p}: no CAN frames in the log")
     positions = tuple(lines[: len(messages)]) if lines is not None else tuple(range(1, len(messages) + 1))
-    for i, msg in enumerate(messages):
-        if not math.isfinite(msg.timestamp):
-            raise ReplayError(f"{p}: {kind} {positions[i]}: non-finite timestamp")
-    by_id = {spec.frame_id: spec for spec in codec.frames.values()}
-    names: list[str | None] = []
-    for msg in messages:
-        spec = by_id.get(msg.arbitration_id)
-        ok = (spec is not None and not msg.is_extended_id and not msg.is_error_frame and not msg.is_remote_frame
-              and msg.dlc == spec.dlc)
-        names.append(spec.name if ok else None)
+    timestamps = [msg.timestamp for msg in messages]
+    if not all(map(math.isfinite, timestamps)):
+        i = next(i for i, t in enumerate(timestamps) if not math.isfinite(t))
+        raise ReplayError(f"{p}: {kind} {positions[i]}: non-finite timestamp")
+    names = _frame_names(messages, codec)
     if not any(names):
         first = messages[0]
         raise ReplayError(f"{p}: log from another DBC: none of its {len(messages)} frames matches {codec.source} "
@@ -196,11 +212,27 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
     if not any(n in SENSOR_FRAMES for n in names):
         raise ReplayError(f"{p}: no sensor frames ({', '.join(SENSOR_FRAMES)}) in its {len(messages)} frames "
                           f"({kind}s {positions[0]}-{positions[-1]}): nothing to replay")
-    arrival, top = [], -math.inf
+    return RecordedLog(p, tuple(messages), positions, kind, names, tuple(accumulate(timestamps, max)))
+
+
+def _frame_names(messages: Sequence[can.Message], codec: Codec) -> tuple[str | None, ...]:
+    """The DBC frame name of each message by ID and DLC (None: extended, error, remote or not of the contract)."""
+    by_id = {spec.frame_id: (spec.name, spec.dlc) for spec in codec.frames.values()}
+    names: list[str | None] = []
+    append = names.append
     for msg in messages:
-        top = max(top, msg.timestamp)
-        arrival.append(top)
-    return RecordedLog(p, tuple(messages), positions, kind, tuple(names), tuple(arrival))
+        known = by_id.get(msg.arbitration_id)
+        ok = (known is not None and msg.dlc == known[1] and not msg.is_extended_id and not msg.is_error_frame
+              and not msg.is_remote_frame)
+        append(known[0] if ok else None)
+    return tuple(names)
+
+
+def alive_counter(msg: can.Message) -> int | None:
+    """The E2E alive counter of a frame ``read_log`` named, as ``Codec.decode`` reports it (None for a
+    CAN FD frame or data of another length than the DLC), without decoding its signals."""
+    data = msg.data
+    return None if msg.is_fd or len(data) != msg.dlc else data[BYTE_COUNTER] & COUNTER_MASK
 
 
 def _check_complete(p: Path, suffix: str, messages: list[can.Message], reader: Any, lines: list[int] | None) -> None:
@@ -249,9 +281,15 @@ class CyclePlan:
     nominal: bool                   # no recorded commands: cycles at the nominal rate, nothing compared
 
 
-def plan_cycles(log: RecordedLog, codec: Codec, rate_hz: float, status_period_cycles: int) -> CyclePlan:
+def plan_cycles(log: RecordedLog, rate_hz: float, status_period_cycles: int) -> CyclePlan:
     """The daemon's cycles from the recorded commands (module docstring)."""
-    cmd_idx = [i for i, n in enumerate(log.names) if n == CMD_FRAME]
+    cmd_idx: list[int] = []
+    status_after: dict[int, int] = {}       # command index -> the first status frame before the next command
+    for i, n in enumerate(log.names):
+        if n == CMD_FRAME:
+            cmd_idx.append(i)
+        elif n == STATUS_FRAME and cmd_idx and cmd_idx[-1] not in status_after:
+            status_after[cmd_idx[-1]] = i
     if not cmd_idx:
         period = 1.0 / rate_hz
         n = math.floor(log.duration_s / period) + 1
@@ -259,18 +297,11 @@ def plan_cycles(log: RecordedLog, codec: Codec, rate_hz: float, status_period_cy
         slots = tuple(CycleSlot(t0 + k * period, None, None, t0 + (k - 1) * period if k else -math.inf)
                       for k in range(n))
         return CyclePlan(slots, None, 0, True)
-    status_after: dict[int, int] = {}
-    last_cmd = None
-    for i, n in enumerate(log.names):
-        if n == CMD_FRAME:
-            last_cmd = i
-        elif n == STATUS_FRAME and last_cmd is not None and last_cmd not in status_after:
-            status_after[last_cmd] = i
     times: list[tuple[float, int | None]] = []
     lost_total = 0
     prev_counter = None
     for i in cmd_idx:
-        counter = codec.decode(log.messages[i]).counter
+        counter = alive_counter(log.messages[i])
         t = log.arrival_s[i]
         if prev_counter is not None and counter is not None:
             lost = (counter - prev_counter - 1) % COUNTER_MODULO
@@ -422,9 +453,18 @@ def within(a: float, b: float, tol: float) -> bool:
 
 
 def _same_bytes(a: bytes | bytearray, b: bytes | bytearray) -> bool:
-    """Equal payloads apart from the E2E CRC and alive counter."""
-    return (len(a) == len(b) and a[2:] == b[2:]
-            and (a[BYTE_COUNTER] & COUNTER_NIBBLE_CLEAR) == (b[BYTE_COUNTER] & COUNTER_NIBBLE_CLEAR))
+    """Equal payloads apart from the E2E CRC and alive counter (so every other signal decodes equal)."""
+    return a == b or (len(a) == len(b) and a[2:] == b[2:]
+                      and (a[BYTE_COUNTER] & COUNTER_NIBBLE_CLEAR) == (b[BYTE_COUNTER] & COUNTER_NIBBLE_CLEAR))
+
+
+@dataclass
+class _Checkpoint:
+    """The replay state before cycle ``k``, with the ``p`` frames consumed by then (rule 3 re-runs)."""
+
+    k: int
+    p: int
+    core: EcuCore
 
 
 class _Lockstep:
@@ -444,6 +484,7 @@ class _Lockstep:
         self.rx_arrival = [log.arrival_s[i] for i in keep]
         self.units = {(f, s.name): s.unit or "" for f in (CMD_FRAME, STATUS_FRAME)
                       for s in codec.database.get_message_by_name(f).signals}
+        self.recorded: dict[int, Decoded] = {}       # log index -> decoded recorded frame (the recent ones)
 
     def _core(self) -> EcuCore:
         s = self.setup
@@ -453,12 +494,9 @@ class _Lockstep:
         return copy.deepcopy(core, {id(self.codec): self.codec})
 
     def _count(self, p: int, limit_s: float) -> int:
-        """Frames from ``p`` on that arrived at or before ``limit_s`` (at most max_frames_per_cycle)."""
-        cap = self.setup.max_frames_per_cycle
-        q, n_rx, arrival = p, len(self.rx), self.rx_arrival
-        while q < n_rx and q - p < cap and arrival[q] <= limit_s:
-            q += 1
-        return q - p
+        """Frames from ``p`` on that arrived at or before ``limit_s`` (at most max_frames_per_cycle;
+        arrivals are a running maximum, so sorted)."""
+        return bisect_right(self.rx_arrival, limit_s, p, min(p + self.setup.max_frames_per_cycle, len(self.rx))) - p
 
     def _default(self, k: int, p: int) -> Decision:
         """Rule 2: the frames that arrived ``cycle_latency_s`` or more before the command."""
@@ -488,35 +526,42 @@ class _Lockstep:
             if math.isfinite(early) and early < default.now_s:
                 yield Decision(n, early)
 
-    def _recorded(self, index: int | None) -> Decoded | None:
-        return None if index is None else self.codec.decode(self.log.messages[index])
-
-    def _cmd_matches(self, out: list[can.Message], slot: CycleSlot) -> bool:
-        if slot.cmd_index is None:
-            return True
-        rec = self.log.messages[slot.cmd_index]
-        if _same_bytes(out[0].data, rec.data):
-            return True
-        return not self._diff(CMD_FRAME, self.codec.decode(out[0]), self._recorded(slot.cmd_index))
-
-    def _diff(self, frame: str, replayed: Decoded, recorded: Decoded | None) -> list[tuple[str, float, float]]:
-        if recorded is None or not recorded.signals:
+    def _rows(self, frame: str, replayed: can.Message, index: int) -> list[tuple[str, float, float]]:
+        """(signal, recorded, replayed) of every compared signal of ``replayed`` out of tolerance
+        with the recorded frame at log ``index``; decoded only if the payloads differ."""
+        recorded_msg = self.log.messages[index]
+        if _same_bytes(replayed.data, recorded_msg.data):
             return []
+        recorded = self.recorded.get(index)
+        if recorded is None:
+            if len(self.recorded) >= RECORDED_CACHE:
+                self.recorded.clear()
+            recorded = self.recorded[index] = self.codec.decode(recorded_msg)
+        if not recorded.signals:
+            return []
+        signals = self.codec.decode(replayed).signals
         ignored, tol = IGNORED_SIGNALS[frame], self.setup.tol
         rows = []
         for sig, b in recorded.signals.items():
             if sig in ignored:
                 continue
-            a = replayed.signals.get(sig, math.nan)
+            a = signals.get(sig, math.nan)
             if not within(b, a, tol):
                 rows.append((sig, b, a))
         return rows
 
+    def _cmd_matches(self, out: list[can.Message], slot: CycleSlot) -> bool:
+        return slot.cmd_index is None or not self._rows(CMD_FRAME, out[0], slot.cmd_index)
+
     def run(self) -> LockstepResult:
         t_wall = time.perf_counter()
-        plan, log, codec = self.plan, self.log, self.codec
+        plan, log, rx, schedule = self.plan, self.log, self.rx, self.schedule
+        search = self.setup.resolve and schedule is None
         core = self._core()
-        checkpoint = (0, 0, self._snapshot(core))
+        checkpoint: _Checkpoint | None = None
+        if search:
+            checkpoint = _Checkpoint(0, 0, self._snapshot(core))
+        spacing = CHECKPOINT_CYCLES
         decisions: list[Decision] = []
         p = 0
         in_step = True
@@ -543,36 +588,39 @@ class _Lockstep:
                 if d > abs(row["largest"].diff):
                     row["largest"] = m
 
+        n_scheduled = len(schedule) if schedule is not None else 0
         for k, slot in enumerate(plan.slots):
-            decision = self.schedule[k] if self.schedule is not None and k < len(self.schedule) else self._default(k, p)
-            if self.setup.resolve and self.schedule is None and k and k % CHECKPOINT_CYCLES == 0:
-                checkpoint = (k, p, self._snapshot(core))
-            out = core.cycle(decision.now_s, self.rx[p:p + decision.n_frames])
-            if (self.setup.resolve and self.schedule is None and in_step and slot.cmd_index is not None
-                    and not self._cmd_matches(out, slot)):
+            decision = schedule[k] if k < n_scheduled else self._default(k, p)
+            if checkpoint is not None and in_step and k - checkpoint.k >= spacing:   # no search out of step
+                checkpoint = _Checkpoint(k, p, self._snapshot(core))
+                spacing = min(2 * spacing, MAX_CHECKPOINT_CYCLES)
+            out = core.cycle(decision.now_s, rx[p:p + decision.n_frames])
+            cmd_index = slot.cmd_index
+            rows = self._rows(CMD_FRAME, out[0], cmd_index) if cmd_index is not None else []
+            if checkpoint is not None and in_step and rows:
                 found = self._search(k, p, decision, checkpoint, decisions)
+                spacing = CHECKPOINT_CYCLES
                 if found is not None:
                     core, decision, out = found
                     resolved += 1
+                    rows = []
                 else:
                     in_step = False
-            elif not in_step and slot.cmd_index is not None and self._cmd_matches(out, slot):
+            elif not in_step and cmd_index is not None and not rows:
                 in_step = True
             decisions.append(decision)
             p += decision.n_frames
             speeds.append(core.last_speed_cmd_radps)
             modes.append(int(core.state))
             cycle_bad = False
-            if slot.cmd_index is not None:
+            if cmd_index is not None:
                 compared += 1
-                if not _same_bytes(out[0].data, log.messages[slot.cmd_index].data):
-                    rows = self._diff(CMD_FRAME, codec.decode(out[0]), self._recorded(slot.cmd_index))
-                    if rows:
-                        cycle_bad = True
-                        record(k, CMD_FRAME, slot.cmd_index, rows)
+                if rows:
+                    cycle_bad = True
+                    record(k, CMD_FRAME, cmd_index, rows)
             if slot.status_index is not None and len(out) > 1:
                 status_compared += 1
-                rows = self._diff(STATUS_FRAME, codec.decode(out[1]), self._recorded(slot.status_index))
+                rows = self._rows(STATUS_FRAME, out[1], slot.status_index)
                 if rows:
                     cycle_bad = True
                     record(k, STATUS_FRAME, slot.status_index, rows)
@@ -583,7 +631,7 @@ class _Lockstep:
             sd = plan.shutdown
             if sd.cmd_index is not None and out:
                 compared += 1
-                rows = self._diff(CMD_FRAME, codec.decode(out[0]), self._recorded(sd.cmd_index))
+                rows = self._rows(CMD_FRAME, out[0], sd.cmd_index)
                 if rows:
                     bad_cycles += 1
                     record(len(plan.slots), CMD_FRAME, sd.cmd_index, rows)
@@ -595,16 +643,16 @@ class _Lockstep:
             lost_commands=plan.lost_commands, wall_s=wall, duration_s=log.duration_s, ecu_summary=core.summary(),
             decisions=decisions, speeds_radps=speeds, modes=modes, nominal_cycles=plan.nominal)
 
-    def _search(self, k: int, p: int, default: Decision, checkpoint: tuple[int, int, EcuCore],
+    def _search(self, k: int, p: int, default: Decision, checkpoint: _Checkpoint,
                 decisions: list[Decision]) -> tuple[EcuCore, Decision, list[can.Message]] | None:
-        """Rule 3: re-run from the checkpoint and try the alternatives of cycle ``k``."""
-        k0, p0, snap = checkpoint
-        core = self._snapshot(snap)
-        q = p0
-        for j in range(k0, k):
+        """Rule 3: bring the checkpoint up to cycle ``k`` (it stays the state before cycle ``k``:
+        only copies of it run the alternatives) and try the alternatives of cycle ``k``."""
+        core = checkpoint.core
+        for j in range(checkpoint.k, k):
             d = decisions[j]
-            core.cycle(d.now_s, self.rx[q:q + d.n_frames])
-            q += d.n_frames
+            core.cycle(d.now_s, self.rx[checkpoint.p:checkpoint.p + d.n_frames])
+            checkpoint.p += d.n_frames
+        checkpoint.k = k
         slot = self.plan.slots[k]
         best: tuple[int, EcuCore, Decision, list[can.Message]] | None = None
         for alt in self._alternatives(k, p, default):
@@ -639,14 +687,15 @@ def lockstep(log: RecordedLog, codec: Codec, setup: ReplaySetup, make_law: Calla
     ``schedule``: the drain decisions of an earlier replay of the same log (rule 4).
     ``consumption_order``: a daemon-recorded log; its own schedule is used (``plan_consumption``,
     ``final_shutdown`` passed on) and ``schedule`` is ignored."""
-    if consumption_order:
-        cp = plan_consumption(log, setup.ecu.status.period_cycles, final_shutdown)
-        exact = dataclasses.replace(setup, resolve=False, cycle_latency_s=0.0)
-        return _Lockstep(log, cp.plan, codec, exact, make_law, cp.schedule, cp.rx_indices).run()
-    plan = plan_cycles(log, codec, setup.rate_hz, setup.ecu.status.period_cycles)
-    if not plan.slots:
-        raise ReplayError(f"{log.path}: no daemon cycle to replay")
-    return _Lockstep(log, plan, codec, setup, make_law, schedule).run()
+    with gc_paused():
+        if consumption_order:
+            cp = plan_consumption(log, setup.ecu.status.period_cycles, final_shutdown)
+            exact = dataclasses.replace(setup, resolve=False, cycle_latency_s=0.0)
+            return _Lockstep(log, cp.plan, codec, exact, make_law, cp.schedule, cp.rx_indices).run()
+        plan = plan_cycles(log, setup.rate_hz, setup.ecu.status.period_cycles)
+        if not plan.slots:
+            raise ReplayError(f"{log.path}: no daemon cycle to replay")
+        return _Lockstep(log, plan, codec, setup, make_law, schedule).run()
 
 
 # ----------------------------------------------------------------------------- reports
@@ -695,7 +744,7 @@ def recorder_gaps(log: RecordedLog, codec: Codec, consumption_order: bool = Fals
     for msg, name in zip(log.messages, log.names, strict=True):
         if name is None or (consumption_order and msg.is_rx == (name in (CMD_FRAME, STATUS_FRAME))):
             continue
-        counter = codec.decode(msg).counter
+        counter = alive_counter(msg)
         if counter is None:
             continue
         prev = last.get(name)

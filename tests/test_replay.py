@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import gc
 import shutil
 import subprocess
 import sys
@@ -25,12 +26,15 @@ from daemon.main import load_daemon_config
 from dbc.codec import load_codec
 from firmware_model.artifact import write_artifact
 from firmware_model.step import FirmwareController
+from savgs import replay
 from savgs.cli import main
 from savgs.record import atomic_log, read_meta, record_bus, write_log
 from savgs.replay import (
     CMD_FRAME,
     ReplaySetup,
+    alive_counter,
     diff_text,
+    gc_paused,
     lockstep,
     read_log,
     result_json,
@@ -45,6 +49,7 @@ SENSOR_IDS = ("100", "110", "120")
 HIL_LIKE_SHIFT_S = 300e-6          # commands 300 us after their cycle's sensor frames (drain-to-send)
 LATE_FRAME_BEFORE_CMD_S = 60e-6    # frames the daemon used although they arrived this close to the command
 HIL_LIKE_LATENCY_S = 70e-6
+LATE_CYCLES = {2750, 2755, 2900, 3300}   # frames that arrived inside the latency (two searches close together)
 
 
 @pytest.fixture(scope="module")
@@ -239,6 +244,87 @@ def test_sensor_only_log_replays_on_nominal_cycles(tmp_path, codec, daemon_cfg, 
     result = lockstep(read_log(path, codec), codec, _setup(daemon_cfg), law_factory)
     assert result.nominal_cycles and result.commands_compared == 0 and result.cycles > 0
     assert "ACTIVE" in {m for m in ("ACTIVE",) if 1 in result.modes}
+
+
+# ----------------------------------------------------------------------------- harness shortcuts
+
+
+def _with_status(lines: list[str], codec, nth: int, **changes: float) -> int:
+    """Re-encode the ``nth`` recorded SAVGS_STATUS with ``changes`` (a valid frame: CRC and counter
+    kept right); returns its line number."""
+    i = [j for j, line in enumerate(lines) if ") vcan0 300#" in line][nth]
+    head, rest = lines[i].split("#", 1)
+    payload, flag = rest.split()
+    d = codec.decode_data(0x300, bytes.fromhex(payload))
+    data = codec.encode_data("SAVGS_STATUS", {**d.signals, **changes}, d.counter)
+    lines[i] = f"{head}#{data.hex().upper()} {flag}\n"
+    return i + 1
+
+
+def test_status_timing_fields_are_ignored_and_fault_bits_compared(tmp_path, reference, codec, daemon_cfg,
+                                                                  law_factory):
+    meta, _, result = reference
+    lines = REFERENCE.read_text().splitlines(keepends=True)
+    _with_status(lines, codec, 150, WakeLateP99_us=420.0, OverrunCount=3)
+    timing = tmp_path / "timing.log"
+    timing.write_text("".join(lines))
+    again = lockstep(read_log(timing, codec), codec, _setup(daemon_cfg, meta), law_factory)
+    assert again.mismatches == 0, diff_text(again)
+    assert again.status_compared == result.status_compared
+    line = _with_status(lines, codec, 250, TimeoutBodyAcc=1)
+    fault = tmp_path / "fault.log"
+    fault.write_text("".join(lines))
+    bad = lockstep(read_log(fault, codec), codec, _setup(daemon_cfg, meta), law_factory)
+    assert bad.mismatches == 1 and bad.mismatched_cycles == 1
+    m = bad.mismatch_list[0]
+    assert (m.frame, m.signal, m.position, m.recorded, m.replayed) == ("SAVGS_STATUS", "TimeoutBodyAcc",
+                                                                        f"line {line}", 1, 0)
+
+
+def test_alive_counter_is_the_codecs(reference, codec):
+    _, log, _ = reference
+    odd = [can.Message(arbitration_id=0x80, is_extended_id=False, data=bytes(6), is_fd=True),
+           can.Message(arbitration_id=0x80, is_extended_id=False, dlc=6, data=bytes(3), check=False)]
+    for msg in [m for m, n in zip(log.messages, log.names, strict=True) if n is not None] + odd:
+        assert alive_counter(msg) == codec.decode(msg).counter
+
+
+def test_checkpoint_spacing_does_not_change_the_replay(tmp_path, monkeypatch, reference, codec, daemon_cfg,
+                                                       law_factory):
+    """Rule 3's re-runs start from the last checkpoint: a checkpoint before every cycle gives the same
+    replay (two searches 5 cycles apart: the second re-runs from where the first left the checkpoint)."""
+    meta, _, _ = reference
+    path = tmp_path / "hil_like.log"
+    path.write_text("".join(_hil_like(REFERENCE.read_text().splitlines(keepends=True), LATE_CYCLES)))
+    log = read_log(path, codec)
+    setup = _setup(daemon_cfg, meta, cycle_latency_s=HIL_LIKE_LATENCY_S)
+    sparse = lockstep(log, codec, setup, law_factory)
+    monkeypatch.setattr(replay, "CHECKPOINT_CYCLES", 1)
+    monkeypatch.setattr(replay, "MAX_CHECKPOINT_CYCLES", 1)
+    dense = lockstep(log, codec, setup, law_factory)
+    assert sparse.resolved_cycles == len(LATE_CYCLES) and sparse.mismatches == 0
+    assert _stable(result_json(dense)) == _stable(result_json(sparse))
+    assert dense.decisions == sparse.decisions and dense.speeds_radps == sparse.speeds_radps
+
+
+def _set_gc(enabled: bool) -> None:
+    if enabled:
+        gc.enable()
+    else:
+        gc.disable()
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_gc_paused_restores_the_collector(enabled):
+    was = gc.isenabled()
+    try:
+        _set_gc(enabled)
+        with pytest.raises(RuntimeError), gc_paused():
+            assert not gc.isenabled()
+            raise RuntimeError("inside")
+        assert gc.isenabled() == enabled
+    finally:
+        _set_gc(was)
 
 
 # ----------------------------------------------------------------------------- bad input

@@ -3,6 +3,7 @@ float32 against float64."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -88,3 +89,16 @@ def test_float32_close_to_float64(artifact, rear, firmware_params):
     rms = np.sqrt(np.mean(a ** 2))
     assert rms > 0.1
     assert np.max(np.abs(a - b)) < 0.01 * rms
+
+
+def test_a_deep_copy_shares_the_alpha_map_and_runs_on_its_own(artifact, rear, firmware_params):
+    # Replay snapshots deep-copy the controller: the immutable table is shared, the state is not.
+    fc = FirmwareController(artifact, rear, firmware_params)
+    inputs = ControlInputs(0.3, -2.0, 0.004, math.radians(60.0), 1e-3)
+    fc.reset(inputs, math.radians(90.0))
+    twin = copy.deepcopy(fc)
+    assert twin._alpha_map is fc._alpha_map
+    with pytest.raises(ValueError):
+        fc._alpha_map.alpha_m_per_rad[0, 0] = 0.0       # read-only: sharing cannot leak a change
+    first = [fc.step(inputs, math.radians(90.0)) for _ in range(3)]
+    assert [twin.step(inputs, math.radians(90.0)) for _ in range(3)] == first
