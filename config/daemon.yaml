@@ -23,16 +23,17 @@ scheduler:
   spin_margin_us: 200.0         # spin: sleep until this long before the deadline, then spin
   # Phase alignment (issue 5): deadlines at k * period + phase_us on the CLOCK_REALTIME grid from
   # the epoch; the simulator samples its sensors at phase 0 of the same grid (sim.yaml
-  # realtime.align_grid_s), so the inputs are phase_us old at wake-up instead of 0..1 period
-  # (free-running: sensor-to-command p50 363-850 us, depending on the start). 300 us leaves the
-  # simulator's sample-to-bus time (wake-up, plant steps, encode, send: p50 ~210 us here) before the
-  # daemon drains the bus; aligned, sensor-to-command p50 is 236-275 us (README). null: free-running.
+  # realtime.align_grid_s). Free-running, the inputs were 0..1 period old at wake-up (sensor-to-command
+  # p50 363-850 us, depending on the start). 150 us is just before the simulator's frames reach the bus
+  # (sample-to-bus p50 ~170-210 us here: wake-up, plant steps, encodes, sends), so the daemon is already
+  # waiting for them (input wait below) and uses them as they arrive. null: free-running.
   phase_us: 150.0
-  # Input wait (issue 5): a simulator that sent late (VM stalls: > 300 us on ~1 % of cycles here) made
-  # the cycle run on last period's frames, so sensor-to-command p99 was > 1 ms. After the drain at the
-  # deadline the daemon now blocks on the bus up to this many periods (0.35 = 350 us at 1 kHz, 175 us at
-  # 2 kHz) for a frame of each input not yet heard from, then runs with what it has. phase + wait must
-  # stay below the period (checked). 0: never wait.
+  # Input wait (issue 5): after the drain at the deadline the daemon blocks on the bus up to this many
+  # periods (0.6 = 600 us at 1 kHz, 300 us at 2 kHz) for a frame of each input not yet heard from this
+  # cycle, then runs with what it has. Without it (phase 300, no wait) a simulator that sent late made
+  # the cycle run on last period's frames: sensor-to-command p99 ~1.1 ms; with it 286 us (README).
+  # phase + wait must stay below the period (checked); the cycle's compute time includes the wait.
+  # 0: never wait.
   input_wait_periods: 0.6
 
 realtime:
