@@ -24,17 +24,22 @@ scheduler:
   # Phase alignment (issue 5): deadlines at k * period + phase_us on the CLOCK_REALTIME grid from
   # the epoch; the simulator samples its sensors at phase 0 of the same grid (sim.yaml
   # realtime.align_grid_s). Free-running, the inputs were 0..1 period old at wake-up (sensor-to-command
-  # p50 363-850 us, depending on the start). 150 us is just before the simulator's frames reach the bus
-  # (sample-to-bus p50 ~170-210 us here: wake-up, plant steps, encodes, sends), so the daemon is already
-  # waiting for them (input wait below) and uses them as they arrive. null: free-running.
-  phase_us: 150.0
-  # Input wait (issue 5): after the drain at the deadline the daemon blocks on the bus up to this many
-  # periods (0.6 = 600 us at 1 kHz, 300 us at 2 kHz) for a frame of each input not yet heard from this
-  # cycle, then runs with what it has. Without it (phase 300, no wait) a simulator that sent late made
-  # the cycle run on last period's frames: sensor-to-command p99 ~1.1 ms; with it 286 us (README).
-  # phase + wait must stay below the period (checked); the cycle's compute time includes the wait.
-  # 0: never wait.
+  # p50 363-850 us, depending on the start). 100 us is before the simulator's frames reach the bus
+  # (sample-to-bus p50 ~170-210 us here: wake-up, plant steps, encodes, sends) even when the daemon wakes
+  # ~70 us late (its wake p99), so it is already waiting for them (input wait below). null: free-running.
+  phase_us: 100.0
+  # Input wait (issue 5): after the drain at the deadline the daemon waits on the bus up to this many
+  # periods (0.6 = 600 us at 1 kHz, 300 us at 2 kHz) for a frame of each input not yet heard from in this
+  # period (stamped after the period's start on the grid), then runs with what it has. Without it (phase
+  # 300, no wait) a simulator that sent late made the cycle run on last period's frames: sensor-to-command
+  # p99 ~1.1 ms (README). phase + wait must stay below the period (checked); the cycle's compute time
+  # includes the wait. 0: never wait.
   input_wait_periods: 0.6
+  # The first part of the wait polls the bus (non-blocking receives) instead of sleeping in select():
+  # the frames are used as they land, without a second wake-up latency (p99 ~70-100 us here). 150 us
+  # covers the usual arrival for a few % of CPU; the rest of the wait blocks. Only with RT priority
+  # (else a warning and 0: polling at normal priority would starve the simulator). 0: block at once.
+  input_poll_us: 150.0
 
 realtime:
   # Each item degrades to a warning where not permitted (no root / CAP_SYS_NICE / memlock limit).

@@ -2,13 +2,14 @@
 
 One job: run ``EcuCore`` on a real bus in real time (DESIGN.md §6, issue 4 item 2,
 issue 5 items 1-2). Each cycle drains the bus (at most ``max_frames_per_cycle`` frames,
-oldest first) — without blocking, except that with ``scheduler.input_wait_periods`` it
-blocks on the bus up to that many periods after the wake-up for a frame of every input it has not heard
-from this cycle (a simulator that sent late is then used at once, not a period later;
-``input_wait_expired`` counts the cycles whose wait ran out) — stamps the cycle with ``time.time()``
-*after* draining — the timebase of the frames' kernel timestamps (socketcan,
-udp_multicast: CLOCK_REALTIME), never the time a frame was read — calls
-``EcuCore.cycle`` and sends what it returns. Deadlines are CLOCK_MONOTONIC (scheduler.py).
+oldest first). With ``scheduler.input_wait_periods`` it then waits on the bus up to that
+many periods after the wake-up for a frame of every input not yet heard from this cycle
+(polling for the first ``scheduler.input_poll_us``, then blocking), so a simulator that
+sent late is used at once, not a period later (``input_wait_expired`` counts the cycles
+whose wait ran out). It stamps the cycle with ``time.time()`` *after* draining — the
+timebase of the frames' kernel timestamps (socketcan, udp_multicast: CLOCK_REALTIME),
+never the time a frame was read — calls ``EcuCore.cycle`` and sends what it returns.
+Deadlines are CLOCK_MONOTONIC (scheduler.py).
 
 Per cycle the loop records into ``daemon.timing``: wake lateness and compute time (the
 scheduler), and on cycles where the controller ran, each input's age at use
@@ -66,6 +67,8 @@ from daemon.scheduler import (
     SchedulerConfig,
     StopFlag,
     grid_deadline_ns,
+    has_rt_priority,
+    input_poll_s,
     make_waiter,
     realtime_offset_ns,
     timer_slack_ns,
@@ -301,6 +304,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
             recorder.close()
         raise
     report.timer_slack_ns = timer_slack_ns()      # as the wait strategy left it
+    poll_s = input_poll_s(config.scheduler, has_rt_priority(), report.warnings)
     for line in report.lines():
         log(line)
     bus: can.BusABC | None = None
@@ -312,7 +316,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         period_ns = round(NS_PER_S / config.rate_hz)
         end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
         body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters, recorder,
-                          config.scheduler.input_wait_periods / config.rate_hz)
+                          config.scheduler.input_wait_periods / config.rate_hz, poll_s,
+                          (config.scheduler.phase_us or 0.0) / US_PER_S)
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
@@ -343,6 +348,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "wait": config.scheduler.wait,
         "phase_us": config.scheduler.phase_us,
         "input_wait_periods": config.scheduler.input_wait_periods,
+        "input_poll_us": poll_s * US_PER_S,     # as used (0 without RT priority)
         "input_wait_expired": counters.input_wait_expired,
         "duration_s": elapsed_s,
         "cpu_s": cpu_s,
@@ -379,11 +385,16 @@ def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> N
 
 def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: int,
                counters: _LoopCounters, recorder: _Recorder | None = None,
-               input_wait_s: float = 0.0) -> Callable[[], None]:
+               input_wait_s: float = 0.0, input_poll_s: float = 0.0, phase_s: float = 0.0) -> Callable[[], None]:
     """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle).
     With ``recorder``: the drained frames, then the produced ones, go to the log (not
     recording costs one ``is None`` test per cycle and per produced batch). With
-    ``input_wait_s``: the drain blocks up to that long for the inputs not yet heard from."""
+    ``input_wait_s``: the drain waits up to that long for the inputs not yet heard from in
+    this period — a frame stamped at or after the wake-up minus ``phase_s`` (the period's
+    start on the sensors' grid) — polling the bus for the first ``input_poll_s`` of the wait
+    and blocking on it after that. A frame of the previous period that arrived after its
+    cycle (a late simulator) is used but does not end the wait: else every later cycle would
+    find last period's frames queued and run one sample behind."""
     frames: list[can.Message] = []
     recv, send, cycle, wall, clock = bus.recv, bus.send, core.cycle, time.time, time.monotonic
     drained = recorder.drained if recorder is not None else None
@@ -399,15 +410,25 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
         try:
             frames.clear()
             heard = 0
-            wait_until = clock() + input_wait_s
+            period_start_s = wall() - phase_s
+            start = clock()
+            wait_until = start + input_wait_s
+            poll_until = min(start + input_poll_s, wait_until)
             try:
                 while len(frames) < max_frames:
-                    timeout = wait_until - clock() if heard != all_inputs else 0.0
-                    msg = recv(timeout if timeout > 0.0 else 0.0)
+                    timeout = 0.0
+                    if heard != all_inputs:
+                        t = clock()
+                        if t >= poll_until and t < wait_until:
+                            timeout = wait_until - t
+                    msg = recv(timeout)
                     if msg is None:
+                        if timeout == 0.0 and heard != all_inputs and clock() < wait_until:
+                            continue     # an empty poll: poll again, or block once the poll time is over
                         break
                     frames.append(msg)
-                    heard |= input_bit(msg.arbitration_id, 0)
+                    if msg.timestamp >= period_start_s:
+                        heard |= input_bit(msg.arbitration_id, 0)
             except Exception:
                 counters.rx_errors += 1
             if input_wait_s and heard != all_inputs:

@@ -48,6 +48,7 @@ from firmware_model.config import bounded
 
 NS_PER_S = 1_000_000_000
 NS_PER_US = 1000
+US_PER_S = 1e6
 # <linux/prctl.h>
 PR_SET_TIMERSLACK = 29
 PR_GET_TIMERSLACK = 30
@@ -85,6 +86,9 @@ class SchedulerConfig:
     # After the wake-up drain, block on the bus up to this many periods for a frame of every input
     # not yet heard from this cycle (daemon/main.py); 0: never wait, the cycle runs on what has arrived.
     input_wait_periods: float = bounded(ge=0, lt=1, default=0.0)
+    # The first this-many µs of that wait poll the bus (non-blocking receives) instead of sleeping in it:
+    # no wake-up latency when the frames arrive. Only with RT priority (without it: a warning, and 0).
+    input_poll_us: float = bounded(ge=0, unit="us", default=0.0)
 
 
 @dataclass(frozen=True)
@@ -253,6 +257,15 @@ class TimerfdWaiter:
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
+
+
+def input_poll_s(config: SchedulerConfig, rt_priority: bool, warnings: list[str]) -> float:
+    """The input poll time to use: ``input_poll_us`` with RT priority; 0 and a warning without
+    (a poll loop at normal priority starves the simulator and everything else on the CPU)."""
+    if config.input_poll_us > 0 and not rt_priority:
+        warnings.append(f"input_poll_us {config.input_poll_us:g} not used (no RT priority): the input wait blocks")
+        return 0.0
+    return config.input_poll_us / US_PER_S
 
 
 def has_rt_priority() -> bool:

@@ -733,7 +733,7 @@ def replay_metrics(result: LockstepResult) -> dict[str, Any]:
             "mode_percent": mode_percent(result.modes)}
 
 
-def recorder_gaps(log: RecordedLog, codec: Codec, consumption_order: bool = False) -> dict[str, Any]:
+def recorder_gaps(log: RecordedLog, consumption_order: bool = False) -> dict[str, Any]:
     """E2E alive-counter gaps per frame in the log: frames the recorder (or the bus) lost. A lost
     sensor frame the daemon did receive cannot be replayed; a lost command is rebuilt as a cycle.
     ``consumption_order`` (a daemon-recorded log): the daemon's own frames are counted as sent,

@@ -38,6 +38,7 @@ from daemon.main import (
     make_control_law,
     run_daemon,
 )
+from daemon.scheduler import input_poll_s
 from daemon.state import State
 from daemon.timing import CycleTiming, StatusTiming
 from daemon.validity import InputConfig
@@ -613,9 +614,12 @@ def test_sigterm_stops_the_daemon_process_cleanly(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------------
 # input wait (daemon/main.py _make_body, scheduler.input_wait_periods)
 
-def _body_on_virtual_bus(input_wait_s: float, late_frame: bool) -> tuple[EcuCore, Any]:
-    """Two inputs already on the bus; the third sent by another thread once the body blocks
-    (``late_frame``) or never. Returns the core after one body call and the loop counters."""
+def _body_on_virtual_bus(input_wait_s: float, late_frame: bool, input_poll_s: float = 0.0,
+                         queued_age_s: float = 0.001, phase_s: float = 0.01,
+                         queued: int = len(NOMINAL) - 1) -> tuple[EcuCore, Any]:
+    """``queued`` inputs already on the bus, stamped ``queued_age_s`` before the body runs (the
+    period began ``phase_s`` before it); the last input sent by another thread once the body
+    waits (``late_frame``). Returns the core after one body call and the loop counters."""
     channel = f"wait_test_{uuid.uuid4().hex}"
     daemon_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     node = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
@@ -623,11 +627,11 @@ def _body_on_virtual_bus(input_wait_s: float, late_frame: bool) -> tuple[EcuCore
     core = EcuCore(cfg.ecu, codec(), PropLaw(), rate_hz=RATE_HZ)
     counters = _LoopCounters()
     body = _make_body(core, CycleTiming(cfg.timing, tuple(cfg.ecu.inputs)), daemon_bus, 64, counters,
-                      input_wait_s=input_wait_s)
+                      input_wait_s=input_wait_s, input_poll_s=input_poll_s, phase_s=phase_s)
     names = list(NOMINAL)
-    now = time.time()
-    for name in names[:-1]:
-        node.send(codec().encode(name, NOMINAL[name], 0, now))
+    queued_s = time.time() - queued_age_s
+    for name in names[:queued]:
+        node.send(codec().encode(name, NOMINAL[name], 0, queued_s))
     sender = None
     if late_frame:
         def send_late() -> None:
@@ -649,8 +653,9 @@ def _heard(core: EcuCore) -> dict[str, bool]:
     return {s.name: math.isfinite(s.seen_timestamp_s) for s in core.validity.inputs}
 
 
-def test_input_wait_takes_a_late_frame_into_this_cycle() -> None:
-    core, counters = _body_on_virtual_bus(input_wait_s=2.0, late_frame=True)
+@pytest.mark.parametrize("poll_s", [0.0, 0.005, 2.0])    # block only; poll, then block; poll throughout
+def test_input_wait_takes_a_late_frame_into_this_cycle(poll_s: float) -> None:
+    core, counters = _body_on_virtual_bus(input_wait_s=2.0, late_frame=True, input_poll_s=poll_s)
     assert all(_heard(core).values()) and counters.input_wait_expired == 0
 
 
@@ -660,9 +665,29 @@ def test_without_input_wait_a_late_frame_waits_for_the_next_cycle() -> None:
     assert heard[list(NOMINAL)[-1]] is False and sum(heard.values()) == len(NOMINAL) - 1
 
 
-def test_input_wait_ends_and_is_counted_when_an_input_stays_silent() -> None:
-    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False)
+@pytest.mark.parametrize("poll_s", [0.0, 0.05])
+def test_input_wait_ends_and_is_counted_when_an_input_stays_silent(poll_s: float) -> None:
+    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False, input_poll_s=poll_s)
     assert counters.input_wait_expired == 1 and core.commands_built == 1
+
+
+def test_input_polling_only_with_rt_priority() -> None:
+    sched = dataclasses.replace(daemon_config().scheduler, input_poll_us=100.0)
+    warnings: list[str] = []
+    assert input_poll_s(sched, True, warnings) == pytest.approx(1e-4) and not warnings
+    assert input_poll_s(sched, False, warnings) == 0.0
+    assert warnings == ["input_poll_us 100 not used (no RT priority): the input wait blocks"]
+
+
+def test_frames_of_the_previous_period_do_not_end_the_wait() -> None:
+    # Every input queued, but stamped before this period began (a late simulator): the frames
+    # are used, yet the wait goes on for this period's frames (here in vain).
+    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False, queued_age_s=0.02, phase_s=0.01,
+                                          queued=len(NOMINAL))
+    assert all(_heard(core).values()) and counters.input_wait_expired == 1
+    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False, queued_age_s=0.005, phase_s=0.01,
+                                          queued=len(NOMINAL))
+    assert all(_heard(core).values()) and counters.input_wait_expired == 0     # this period's: no wait
 
 
 def test_phase_plus_input_wait_must_lie_within_the_period(tmp_path: Path) -> None:

@@ -170,7 +170,7 @@ def _lockstep_report(args: argparse.Namespace, log_path: Path, codec: Codec) -> 
     extra: dict[str, Any] = {"log": str(log_path), "metadata": meta is not None, "exo_angle_deg": setup.exo_angle_deg,
                              "cycle_latency_s": 0.0 if consumption else setup.cycle_latency_s,
                              "own_frames_received": setup.own_frames_received, "consumption_order": consumption,
-                             "recorder_gaps": recorder_gaps(log, codec, consumption)}
+                             "recorder_gaps": recorder_gaps(log, consumption)}
     if args.controller:
         make_law = _other_law(args, cfg)
         baseline = None if consumption else _recorded_law(meta, args, cfg)
