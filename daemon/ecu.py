@@ -40,7 +40,7 @@ import can
 from daemon.state import Action, State, StateConfig, StateMachine
 from daemon.timing import NO_STATUS_TIMING, StatusTiming
 from daemon.validity import InputConfig, InputValidity, ValidityConfig
-from dbc.codec import Codec, DbcError, Decoded, next_counter
+from dbc.codec import Codec, DbcError, next_counter
 from firmware_model.config import ConfigError, bounded
 
 DEFAULT_SOURCE = "config/daemon.yaml"
@@ -180,22 +180,15 @@ class EcuCore:
         self.status_built = 0
 
     @property
-    def codec(self) -> Codec:
-        return self._codec
-
-    @property
     def state(self) -> State:
         return self.machine.state
 
-    def cycle(self, now_s: float, frames: Sequence[can.Message],
-              decoded: Sequence[Decoded | None] | None = None) -> list[can.Message]:
+    def cycle(self, now_s: float, frames: Sequence[can.Message]) -> list[can.Message]:
         """One control cycle at time ``now_s`` with the frames received since the last one
-        (oldest first). Returns SAVGS_CMD, plus SAVGS_STATUS on status cycles. ``decoded``:
-        ``codec.decode`` of each frame where the caller already has it (None entries and a
-        None list are decoded here): the outputs are the same either way."""
+        (oldest first). Returns SAVGS_CMD, plus SAVGS_STATUS on status cycles."""
         self._updated = False
         try:
-            return self._cycle(now_s, frames, decoded)
+            return self._cycle(now_s, frames)
         except Exception:  # never raise out of a cycle: SAFE, counted, zero speed
             self.internal_faults += 1
             return self._fail_safe(now_s)
@@ -219,16 +212,11 @@ class EcuCore:
         except Exception:
             return []
 
-    def _cycle(self, now_s: float, frames: Sequence[can.Message],
-               decoded: Sequence[Decoded | None] | None) -> list[can.Message]:
+    def _cycle(self, now_s: float, frames: Sequence[can.Message]) -> list[can.Message]:
         validity = self.validity
         ingest = validity.ingest
-        if decoded is None:
-            for msg in frames:
-                ingest(msg, now_s)
-        else:
-            for msg, dec in zip(frames, decoded, strict=True):
-                ingest(msg, now_s, dec)
+        for msg in frames:
+            ingest(msg, now_s)
         clock_ok = now_s > self._last_now_s and now_s < math.inf
         if not clock_ok:
             self.clock_faults += 1

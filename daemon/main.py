@@ -75,7 +75,7 @@ from daemon.scheduler import (
 )
 from daemon.timing import CycleTiming, TimingConfig
 from dbc.busload import bus_load
-from dbc.codec import DEFAULT_DBC_PATH, Decoded, load_codec
+from dbc.codec import DEFAULT_DBC_PATH, load_codec
 from firmware_model.atomic import write_text
 from firmware_model.config import ConfigError, bounded, file_sha256, load_yaml
 
@@ -396,9 +396,7 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     cycle (a late simulator) is used but does not end the wait: else every later cycle would
     find last period's frames queued and run one sample behind."""
     frames: list[can.Message] = []
-    decoded: list[Decoded | None] = []      # input frames decoded as they arrive, off the critical path
     recv, send, cycle, wall, clock = bus.recv, bus.send, core.cycle, time.time, time.monotonic
-    decode = core.codec.decode
     drained = recorder.drained if recorder is not None else None
     produced = recorder.produced if recorder is not None else None
     inputs = core.validity.inputs
@@ -411,7 +409,6 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     def body() -> None:
         try:
             frames.clear()
-            decoded.clear()
             heard = 0
             period_start_s = wall() - phase_s
             start = clock()
@@ -429,18 +426,15 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
                         if timeout == 0.0 and heard != all_inputs and clock() < wait_until:
                             continue     # an empty poll: poll again, or block once the poll time is over
                         break
-                    bit = input_bit(msg.arbitration_id, 0)
-                    dec = decode(msg) if bit else None
                     frames.append(msg)
-                    decoded.append(dec)
-                    if bit and msg.timestamp >= period_start_s:
-                        heard |= bit
+                    if msg.timestamp >= period_start_s:
+                        heard |= input_bit(msg.arbitration_id, 0)
             except Exception:
                 counters.rx_errors += 1
             if input_wait_s and heard != all_inputs:
                 counters.input_wait_expired += 1
             now_s = wall()
-            out = cycle(now_s, frames, decoded)
+            out = cycle(now_s, frames)
             cmd_sent_s = math.nan
             for msg in out:
                 try:

@@ -40,7 +40,7 @@ from typing import Any
 
 import can
 
-from dbc.codec import COUNTER_MODULO, Codec, Decoded
+from dbc.codec import COUNTER_MODULO, Codec
 from firmware_model.config import ConfigError, bounded
 
 
@@ -134,11 +134,9 @@ class InputValidity:
         self.malformed = 0
         self.all_valid = False
 
-    def ingest(self, msg: can.Message, now_s: float, decoded: Decoded | None = None) -> bool:
+    def ingest(self, msg: can.Message, now_s: float) -> bool:
         """Check one received frame against cycle time ``now_s``; True if its values were
-        accepted. ``decoded``: ``codec.decode(msg)`` if the caller has it already (decoding is
-        a pure function of the frame; the daemon decodes while it waits for the others).
-        Never raises on bus input."""
+        accepted. Never raises on bus input."""
         try:
             state = self._by_id.get(msg.arbitration_id)
         except (AttributeError, TypeError):
@@ -148,8 +146,7 @@ class InputValidity:
             self.foreign_frames += 1
             return False
         try:
-            if decoded is None:
-                decoded = self._codec.decode(msg)
+            decoded = self._codec.decode(msg)
             timestamp_s = float(msg.timestamp)
         except Exception:  # a malformed object on the bus path must not stop the cycle
             self.malformed += 1

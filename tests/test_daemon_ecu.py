@@ -228,32 +228,6 @@ def test_identical_inputs_give_identical_frames() -> None:
     assert scripted() == scripted()
 
 
-MESSAGES = st.one_of(
-    st.builds(lambda name, counter, ts: codec().encode(name, NOMINAL[name], counter, ts),
-              st.sampled_from(list(NOMINAL)), st.integers(0, 15), st.floats(T0, T0 + 0.1)),
-    st.builds(lambda i, d, ts: can.Message(timestamp=ts, arbitration_id=i, data=d, is_extended_id=False, check=False),
-              st.sampled_from([0x100, 0x110, 0x120, 0x080, 0x300]), st.binary(max_size=8),
-              st.floats(T0, T0 + 0.1)),
-)
-
-
-@settings(max_examples=100, deadline=None)
-@given(st.lists(st.lists(MESSAGES, max_size=6), min_size=1, max_size=40))
-def test_frames_decoded_beforehand_give_the_same_cycle(batches: list) -> None:
-    # The daemon decodes input frames while it waits for the others: same outputs as decoding in the cycle.
-    ids = {codec().frame(name).frame_id for name in NOMINAL}
-    plain = EcuCore(daemon_config().ecu, codec(), PropLaw(), rate_hz=RATE_HZ)
-    early = EcuCore(daemon_config().ecu, codec(), PropLaw(), rate_hz=RATE_HZ)
-    warm_up = [[codec().encode(name, NOMINAL[name], k % 16, T0 + (k - 0.7) * PERIOD_S) for name in NOMINAL]
-               for k in range(20)]     # valid frames first: the controller runs before the random ones
-    for k, frames in enumerate(warm_up + batches):
-        now = T0 + k * PERIOD_S
-        pre = [codec().decode(m) if m.arbitration_id in ids else None for m in frames]
-        a, b = plain.cycle(now, frames), early.cycle(now, frames, pre)
-        assert [bytes(m.data) for m in a] == [bytes(m.data) for m in b]
-    assert plain.summary() == early.summary() and plain.summary()["cycles_in_state"]["ACTIVE"] > 0
-
-
 # ---------------------------------------------------------------------------------------------
 # faults (issue 4 acceptance, at cycle level)
 
