@@ -71,6 +71,7 @@ from daemon.scheduler import (
     input_poll_s,
     make_waiter,
     realtime_offset_ns,
+    sensor_period_start_s,
     timer_slack_ns,
 )
 from daemon.timing import CycleTiming, TimingConfig
@@ -317,7 +318,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
         body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters, recorder,
                           config.scheduler.input_wait_periods / config.rate_hz, poll_s,
-                          (config.scheduler.phase_us or 0.0) / US_PER_S)
+                          None if phase_ns is None else phase_ns / NS_PER_S)
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
@@ -385,16 +386,18 @@ def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> N
 
 def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: int,
                counters: _LoopCounters, recorder: _Recorder | None = None,
-               input_wait_s: float = 0.0, input_poll_s: float = 0.0, phase_s: float = 0.0) -> Callable[[], None]:
+               input_wait_s: float = 0.0, input_poll_s: float = 0.0,
+               phase_s: float | None = None) -> Callable[[], None]:
     """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle).
     With ``recorder``: the drained frames, then the produced ones, go to the log (not
     recording costs one ``is None`` test per cycle and per produced batch). With
     ``input_wait_s``: the drain waits up to that long for the inputs not yet heard from in
-    this period — a frame stamped at or after the wake-up minus ``phase_s`` (the period's
-    start on the sensors' grid) — polling the bus for the first ``input_poll_s`` of the wait
-    and blocking on it after that. A frame of the previous period that arrived after its
-    cycle (a late simulator) is used but does not end the wait: else every later cycle would
-    find last period's frames queued and run one sample behind."""
+    this period — a frame stamped at or after the period's start on the sensors' grid
+    (``scheduler.sensor_period_start_s``; ``phase_s`` None: free-running) — polling the bus
+    for the first ``input_poll_s`` of the wait and blocking on it after that. A frame of the
+    previous period that arrived after its cycle (a late simulator) is used but does not end
+    the wait: else every later cycle would find last period's frames queued and run one sample
+    behind."""
     frames: list[can.Message] = []
     recv, send, cycle, wall, clock = bus.recv, bus.send, core.cycle, time.time, time.monotonic
     drained = recorder.drained if recorder is not None else None
@@ -404,13 +407,14 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     # one bit per input frame ID: the cycle has heard from every input when all bits are set
     input_bit = {state.frame_id: 1 << i for i, state in enumerate(inputs)}.get
     all_inputs = (1 << len(inputs)) - 1
+    period_s, period_start = core.period_s, sensor_period_start_s
     ns = NS_PER_S
 
     def body() -> None:
         try:
             frames.clear()
             heard = 0
-            period_start_s = wall() - phase_s
+            period_start_s = period_start(wall(), period_s, phase_s)
             start = clock()
             wait_until = start + input_wait_s
             poll_until = min(start + input_poll_s, wait_until)

@@ -36,6 +36,7 @@ import contextlib
 import ctypes
 import errno
 import gc
+import math
 import os
 import time
 from collections.abc import Callable
@@ -178,6 +179,16 @@ def grid_deadline_ns(now_ns: int, offset_ns: int, period_ns: int, phase_ns: int)
         raise SchedulerError(f"phase {phase_ns} ns must be in [0, period {period_ns} ns)")
     k = -(-(now_ns + offset_ns - phase_ns) // period_ns)   # ceil
     return k * period_ns + phase_ns - offset_ns
+
+
+def sensor_period_start_s(wall_s: float, period_s: float, phase_s: float | None) -> float:
+    """Start of the sensors' current period at realtime ``wall_s``: the last multiple of
+    ``period_s`` from the epoch at or before the deadline being served (deadlines sit
+    ``phase_s`` after it), so a late wake-up still names its own period. Free-running
+    (``phase_s`` None) there is no grid: one period before ``wall_s``."""
+    if phase_s is None:
+        return wall_s - period_s
+    return math.floor((wall_s - phase_s) / period_s) * period_s
 
 
 class Waiter(Protocol):

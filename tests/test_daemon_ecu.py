@@ -38,7 +38,7 @@ from daemon.main import (
     make_control_law,
     run_daemon,
 )
-from daemon.scheduler import input_poll_s
+from daemon.scheduler import input_poll_s, sensor_period_start_s
 from daemon.state import State
 from daemon.timing import CycleTiming, StatusTiming
 from daemon.validity import InputConfig
@@ -615,19 +615,20 @@ def test_sigterm_stops_the_daemon_process_cleanly(tmp_path: Path) -> None:
 # input wait (daemon/main.py _make_body, scheduler.input_wait_periods)
 
 def _body_on_virtual_bus(input_wait_s: float, late_frame: bool, input_poll_s: float = 0.0,
-                         queued_age_s: float = 0.001, phase_s: float = 0.01,
+                         queued_age_s: float = 0.001, period_s: float = 0.01,
                          queued: int = len(NOMINAL) - 1) -> tuple[EcuCore, Any]:
-    """``queued`` inputs already on the bus, stamped ``queued_age_s`` before the body runs (the
-    period began ``phase_s`` before it); the last input sent by another thread once the body
-    waits (``late_frame``). Returns the core after one body call and the loop counters."""
+    """``queued`` inputs already on the bus, stamped ``queued_age_s`` before the body runs (a
+    free-running daemon of period ``period_s``: frames younger than a period are this period's);
+    the last input sent by another thread once the body waits (``late_frame``). Returns the core
+    after one body call and the loop counters."""
     channel = f"wait_test_{uuid.uuid4().hex}"
     daemon_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     node = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     cfg = daemon_config()
-    core = EcuCore(cfg.ecu, codec(), PropLaw(), rate_hz=RATE_HZ)
+    core = EcuCore(cfg.ecu, codec(), PropLaw(), rate_hz=1.0 / period_s)
     counters = _LoopCounters()
     body = _make_body(core, CycleTiming(cfg.timing, tuple(cfg.ecu.inputs)), daemon_bus, 64, counters,
-                      input_wait_s=input_wait_s, input_poll_s=input_poll_s, phase_s=phase_s)
+                      input_wait_s=input_wait_s, input_poll_s=input_poll_s, phase_s=None)
     names = list(NOMINAL)
     queued_s = time.time() - queued_age_s
     for name in names[:queued]:
@@ -682,12 +683,23 @@ def test_input_polling_only_with_rt_priority() -> None:
 def test_frames_of_the_previous_period_do_not_end_the_wait() -> None:
     # Every input queued, but stamped before this period began (a late simulator): the frames
     # are used, yet the wait goes on for this period's frames (here in vain).
-    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False, queued_age_s=0.02, phase_s=0.01,
+    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False, queued_age_s=0.02, period_s=0.01,
                                           queued=len(NOMINAL))
     assert all(_heard(core).values()) and counters.input_wait_expired == 1
-    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False, queued_age_s=0.005, phase_s=0.01,
+    core, counters = _body_on_virtual_bus(input_wait_s=0.05, late_frame=False, queued_age_s=0.005, period_s=0.01,
                                           queued=len(NOMINAL))
     assert all(_heard(core).values()) and counters.input_wait_expired == 0     # this period's: no wait
+
+
+@pytest.mark.parametrize(("wall_s", "expected_s"), [
+    (1000.0001, 999.999),       # before this period's deadline (phase 0.3 ms): still the previous period
+    (1000.0003, 1000.0),        # on time
+    (1000.0009, 1000.0),        # 0.6 ms late: the same period
+    (1000.0013, 1000.001),      # a period late: the next one
+])
+def test_sensor_period_start_on_the_grid(wall_s: float, expected_s: float) -> None:
+    assert sensor_period_start_s(wall_s, 0.001, 0.0003) == pytest.approx(expected_s, abs=1e-9)
+    assert sensor_period_start_s(wall_s, 0.001, None) == pytest.approx(wall_s - 0.001)
 
 
 def test_phase_plus_input_wait_must_lie_within_the_period(tmp_path: Path) -> None:
