@@ -24,10 +24,12 @@ scheduler:
   # Phase alignment (issue 5): deadlines at k * period + phase_us on the CLOCK_REALTIME grid from
   # the epoch; the simulator samples its sensors at phase 0 of the same grid (sim.yaml
   # realtime.align_grid_s). Free-running, the inputs were 0..1 period old at wake-up (sensor-to-command
-  # p50 363-850 us, depending on the start). 100 us is before the simulator's frames reach the bus
-  # (sample-to-bus p50 ~170-210 us here: wake-up, plant steps, encodes, sends) even when the daemon wakes
-  # ~70 us late (its wake p99), so it is already waiting for them (input wait below). null: free-running.
-  phase_us: 100.0
+  # p50 363-850 us, depending on the start). 130 us is before the simulator's frames reach the bus
+  # (sample-to-bus p50 ~170-210 us here: wake-up, plant steps, encodes, sends) in most cycles, so the
+  # daemon is already polling for them (input wait below). Measured, 1 kHz: phase 100 us polls longer
+  # (CPU 24-26 %, over the 25 % budget in one run) for the same sensor-to-command (p99 247-325 us);
+  # 130 us: CPU 20.6 %, p99 264-275 us; 150 us: p50 ~100 us, p99 293-330 us. null: free-running.
+  phase_us: 130.0
   # Input wait (issue 5): after the drain at the deadline the daemon waits on the bus up to this many
   # periods (0.6 = 600 us at 1 kHz, 300 us at 2 kHz) for a frame of each input not yet heard from in this
   # period (stamped after the period's start on the grid), then runs with what it has. Without it (phase
