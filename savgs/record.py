@@ -27,12 +27,13 @@ from typing import Any
 
 import can
 
-from firmware_model.atomic import write_text
+from firmware_model.atomic import write_bytes, write_text
 from firmware_model.config import file_sha256
 from savgs.replay import HIL_CYCLE_LATENCY_S, check_log_suffix
 
 META_SCHEMA = "savgs-record/1"
 META_SUFFIX = ".meta.json"
+DAEMON_LOG_SUFFIX = ".daemon.log"   # the daemon-side log a HIL recording keeps beside OUT
 PACKAGE = "savgs-hil"
 POLL_S = 0.05
 OWN_FRAMES_ECHOED = ("udp_multicast",)   # python-can cannot switch off the echo of own frames there
@@ -167,6 +168,23 @@ def write_meta(log_path: str | Path, meta: dict[str, Any]) -> Path:
     path = meta_path(log_path)
     write_text(path, json.dumps(meta, indent=1, sort_keys=False) + "\n")
     return path
+
+
+def daemon_log_path(log_path: str | Path) -> Path:
+    """Where ``savgs record --hil OUT`` keeps the daemon's own log: ``OUT``'s stem + ``.daemon.log``."""
+    p = Path(log_path)
+    return p.with_name(p.stem + DAEMON_LOG_SUFFIX)
+
+
+def keep_daemon_log(src: Path, log_path: str | Path) -> Path:
+    """Copy a HIL run's daemon-side log (consumption order, savgs/hil.py) and its metadata
+    beside the recording, atomically; returns the kept log's path."""
+    dest = daemon_log_path(log_path)
+    write_bytes(dest, src.read_bytes())
+    meta = read_meta(src)
+    if meta is not None:
+        write_meta(dest, {**meta, "log": dest.name})
+    return dest
 
 
 def read_meta(log_path: str | Path) -> dict[str, Any] | None:

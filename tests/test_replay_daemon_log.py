@@ -98,3 +98,17 @@ def test_consumption_order_needs_sent_frames(hil_run):
     cfg = load_daemon_config(hil_run.workdir / "daemon.yaml")
     with pytest.raises(ValueError, match="not a consumption-order log"):
         plan_consumption(read_log(hil_run.record_path, codec), cfg.ecu.status.period_cycles)
+
+
+def test_record_hil_keeps_the_daemon_log_and_it_replays_exactly(tmp_path, capsys):
+    out = tmp_path / "run.blf"
+    assert main(["record", str(out), "--hil", "--scenario", "bump", "--duration", "2", "--bus", "isolated",
+                 "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    kept = tmp_path / "run.daemon.log"
+    assert report["daemon_log"] == str(kept) and kept.is_file() and out.is_file()
+    meta = json.loads((tmp_path / "run.daemon.log.meta.json").read_text())
+    assert meta["log"] == kept.name and meta["consumption_order"] is True
+    assert main(["replay", str(kept), "--json"]) == 0
+    replay = json.loads(capsys.readouterr().out)
+    assert replay["mismatches"] == 0 and replay["commands_compared"] > 1000

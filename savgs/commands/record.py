@@ -3,7 +3,9 @@
 One job: parse the command line, make the recording through savgs/record.py and report it.
 ``OUT``'s suffix picks the format (``.log`` candump, ``.asc``, ``.blf``); ``OUT.meta.json`` is
 written beside it. Sources: the bus of ``--bus-config`` (default), ``--hil`` (daemon and
-simulator as two processes, savgs/hil.py; ``--bus isolated|vcan0|auto``), ``--sil`` (in one
+simulator as two processes, savgs/hil.py; ``--bus isolated|vcan0|auto``; the daemon's own
+consumption-order log is kept beside ``OUT`` as ``<stem>.daemon.log``, ``daemon_log`` in the
+JSON), ``--sil`` (in one
 process over the virtual bus, deterministic). ``--json``: one object with ``frames``, ``log``,
 ``meta``, ``source``, ``duration_s``, ``realtime_factor``, ``by_frame`` (DESIGN.md §8).
 """
@@ -40,6 +42,7 @@ from savgs.record import (
     atomic_log,
     build_meta,
     convert_log,
+    keep_daemon_log,
     record_bus,
     write_meta,
 )
@@ -144,6 +147,9 @@ def _record_hil(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         wall = time.monotonic() - t0
         recorded = run.record_path or work / HIL_RECORD_NAME
         frames = convert_log(recorded, out)
+        daemon_log = None
+        if run.daemon_record_path is not None and run.daemon_record_path.is_file():
+            daemon_log = keep_daemon_log(run.daemon_record_path, out)
         interface = "socketcan" if run.bus == "vcan0" else "udp_multicast"
         meta = build_meta(out, _files(args, artifact_path), source="hil", frames=frames, scenario=args.scenario,
                           rate_hz=daemon_cfg.rate_hz, exo_angle_deg=inputs.theta_e_offset_deg,
@@ -152,7 +158,7 @@ def _record_hil(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                                  "daemon_summary": run.daemon_summary.get("ecu"),
                                  "daemon_timing": run.daemon_summary.get("timing")})
     return {"frames": frames, "duration_s": inputs.duration_s, "realtime_factor": inputs.duration_s / wall,
-            "meta": meta}
+            "meta": meta, "daemon_log": str(daemon_log) if daemon_log else None}
 
 
 READY_LINE = "savgs record: listening, recording into"  # on stderr once no frame can be missed
@@ -204,4 +210,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"recorded {report['frames']} frames to {out} ({report['source']}); metadata {meta_file}")
         print("  " + ", ".join(f"{k} {v}" for k, v in report["by_frame"].items()))
+        if report.get("daemon_log"):
+            print(f"daemon-side log (consumption order, replays exactly): {report['daemon_log']}")
     return 0
