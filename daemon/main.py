@@ -413,8 +413,9 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     def body() -> None:
         try:
             frames.clear()
-            heard = 0
-            period_start_s = period_start(wall(), period_s, phase_s)
+            # without a wait every input counts as heard: a plain non-blocking drain, no clock reads
+            heard = 0 if input_wait_s else all_inputs
+            period_start_s = period_start(wall(), period_s, phase_s) if input_wait_s else -math.inf
             start = clock()
             wait_until = start + input_wait_s
             poll_until = min(start + input_poll_s, wait_until)
