@@ -8,10 +8,19 @@ max_frames_per_cycle: 64        # frames drained per cycle at most (bounds the c
 # of the command frames (1 ms = 1 kHz in dbc/savgs.dbc); the controller artifact must match it.
 network: null
 
+# The firmware build the ECU runs (daemon/firmware.py): python = the Python step and the cantools codec
+# (the reference; needs no compiler); c = the C step generated from the same artifact and the C codec from
+# cantools generate_c_source, both built by `make venv` (cffi; gcc) and held equal to the Python ones by tests.
+# Default python: it runs on every machine the project installs on, while c refuses to start where the
+# extensions were not built (no compiler) or are stale; choose c for speed where they are built
+# (replay, timing: bench/README.md).
+firmware: python
+
 control_law:
   # "module:function" called once per corner as function(axle=..., **args) -> object with
-  # reset()/step()/max_speed_rad_s (daemon.corner.ControlLaw). The firmware step: firmware_model/step.py.
-  factory: firmware_model.step:load_control_law
+  # reset()/step()/max_speed_rad_s (daemon.corner.ControlLaw). null: the firmware build's own
+  # (python: firmware_model.step:load_control_law, c: firmware_model.c_law:load_c_control_law).
+  factory: null
   # Defaults: the axle's artifact (out/controller.json rear, out/controller_front.json front, relative to
   # the working directory, as `savgs synth` writes them), the shipped vehicle/actuator/controller/firmware
   # YAML. A stale artifact (config changed since synthesis) is refused.

@@ -32,8 +32,10 @@ last; ``<log>.meta.json`` (``dbc.logs``) says so with ``consumption_order``. Loc
 needs no guessing: the input frames between two recorded commands are what that cycle
 drained, and the command's timestamp is its ``now_s`` (savgs/replay.py).
 
-The control laws come from ``make_control_laws``: the ``control_law.factory``
-("module:function") of config/daemon.yaml, called once per corner as
+``firmware`` (python | c, daemon/firmware.py) picks the build the cycle runs: the control law's
+factory unless ``control_law.factory`` names one, and the codec (the C twin of the cantools
+codec for c). The control laws come from ``make_control_laws``: that factory
+("module:function"), called once per corner as
 ``factory(axle=..., **args)`` and refused if it reports a ``rate_hz`` other than the DBC's;
 ``run_daemon`` also accepts another factory (SIL, tests).
 """
@@ -61,6 +63,7 @@ from common.rt import RealtimeConfig, RealtimeSetup, has_rt_priority, timer_slac
 from common.signals import StopFlag, stop_on_signals
 from common.units import NS_PER_S, NS_PER_US, PERCENT, US_PER_S
 from daemon.ecu import ControlLaw, EcuConfig, EcuCore, check_ecu_wiring
+from daemon.firmware import Firmware, firmware_codec, law_factory
 from daemon.scheduler import Scheduler, SchedulerConfig, input_poll_s, make_waiter, sensor_period_start_s
 from daemon.timing import CycleTiming, TimingConfig
 from dbc.bus import DEFAULT_BUS_PATH, BusConfig, BusSetupError, bus_kwargs, load_bus_config, open_bus
@@ -82,7 +85,7 @@ class DaemonError(RuntimeError):
 class ControlLawConfig:
     """``control_law``: where the firmware step comes from."""
 
-    factory: str                                     # "package.module:function"
+    factory: str | None = None                       # "package.module:function"; None: the firmware's own
     args: dict[str, Any] = field(default_factory=dict)   # extra keyword arguments of the factory
 
 
@@ -107,6 +110,7 @@ class DaemonConfig:
     timing: TimingConfig
     paths: PathsConfig
     network: str | None = None    # the wire contract (dbc/contract.py); None: the shipped config/network.yaml
+    firmware: Firmware = "python"  # the build the ECU runs (daemon/firmware.py): python | c
 
     @property
     def network_path(self) -> Path:
@@ -133,13 +137,18 @@ def load_network(config: DaemonConfig) -> tuple[Codec, Network]:
     return load_contract(config.network_path)
 
 
+def ecu_codec(config: DaemonConfig, codec: Codec, source: str = str(DEFAULT_CONFIG_PATH)) -> Codec:
+    """The codec the ECU cycle runs with: ``codec``, or its C twin with ``firmware: c`` (daemon/firmware.py)."""
+    return firmware_codec(config.firmware, codec, source)
+
+
 def make_control_laws(config: DaemonConfig, network: Network,
                       source: str = str(DEFAULT_CONFIG_PATH)) -> dict[str, ControlLaw]:
     """One control law per corner from ``control_law.factory``, called as
     ``factory(axle=<the corner's axle>, **args)``; every failure to find or build it is a
     ``ConfigError`` naming the config field, and a law discretised at another rate than the
     DBC's is refused."""
-    spec = config.control_law.factory
+    spec = law_factory(config.firmware, config.control_law.factory)
     module_name, sep, func_name = spec.partition(FACTORY_SEPARATOR)
     where = "control_law.factory"
     if not sep or not module_name or not func_name:
@@ -259,9 +268,10 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     load = check_bus_load(config, bus_config, codec.database)
     phase_ns = check_phase(config)
     check_ecu_wiring(config.ecu, codec, network, source)   # config vs DBC first: no artifact load for a mistake
+    cycle_codec = ecu_codec(config, codec, source)   # firmware: c without its C build stops here
     laws = control_law_factory(config) if control_law_factory else make_control_laws(config, network, source)
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
-    core = EcuCore(config.ecu, codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
+    core = EcuCore(config.ecu, cycle_codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
     recorder = _open_recorder(record_path) if record_path is not None else None
     stop = stop or StopFlag()
@@ -319,6 +329,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "bus": {k: v for k, v in bus_kwargs(bus_config).items() if k in ("interface", "channel")},
         "bus_load_worst_case": load,
         "rate_hz": config.rate_hz,
+        "firmware": config.firmware,
         "wait": config.scheduler.wait,
         "phase_us": config.scheduler.phase_us,
         "input_wait_periods": config.scheduler.input_wait_periods,

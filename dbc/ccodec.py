@@ -29,6 +29,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
 
+import can
+
 from common.atomic import write_files
 from common.ccompiler import BuildError, check_python_headers, find_compiler
 from dbc import csource
@@ -189,6 +191,63 @@ class CCodec:
                 if n > 0:
                     return self._ffi.unpack(self._ffi.cast("char *", self._out), n)
         return self._codec.encode_data(name, signals, counter)   # raises the Python codec's EncodeError
+
+
+class CWireCodec(Codec):
+    """``dbc.codec.Codec`` whose frame ``decode`` and ``encode`` run on the compiled codec: the
+    drop-in the daemon's cycle takes when ``firmware: c`` (``daemon.firmware``). Every other
+    method, and every frame the C does not take as it is (error, remote, extended or FD
+    mismatch, wrong DLC, unknown ID, a value or counter the C refuses), is the Python codec's,
+    so results and error wording are the same on both paths (tests hold them equal)."""
+
+    def __init__(self, codec: Codec, extension: ModuleType) -> None:
+        self.__dict__.update(codec.__dict__)   # the same frames and database, not parsed again
+        self._c = CCodec(codec, extension)
+        self._c_encode = self._c.encode_data
+        ffi, lib = extension.ffi, extension.lib
+        self._c_decode, self._unpack = lib.savgs_codec_decode, ffi.unpack
+        self._signals = ffi.new("double[]", lib.SAVGS_CODEC_MAX_SIGNALS)
+        self._counter, self._crc_ok, self._mask = ffi.new("int *"), ffi.new("int *"), ffi.new("uint32_t *")
+        # frame ID -> (name, payload signal names, their count, DLC, FD): the checks Codec.decode makes first
+        self._wire = {spec.frame_id: (name, spec.signal_names, len(spec.signal_names), spec.dlc, spec.fd)
+                      for name, spec in codec.frames.items()}
+        self._msg_args = {name: (spec.frame_id, spec.fd, spec.brs) for name, spec in codec.frames.items()}
+
+    def decode(self, msg: can.Message) -> Decoded:
+        """``Codec.decode`` with the C unpacking, CRC and range check."""
+        frame_id = msg.arbitration_id
+        entry = self._wire.get(frame_id)
+        if (entry is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame
+                or msg.is_fd != entry[4]):
+            return Codec.decode(self, msg)
+        name, names, n, dlc, _ = entry
+        data = msg.data
+        if msg.dlc != dlc or len(data) != dlc:
+            return Codec.decode(self, msg)
+        if type(data) is not bytes:
+            data = bytes(data)
+        if self._c_decode(frame_id, data, dlc, self._signals, self._counter, self._crc_ok, self._mask) != 0:
+            return Codec.decode(self, msg)
+        mask = self._mask[0]
+        bad = tuple(s for k, s in enumerate(names) if mask >> k & 1) if mask else ()
+        # strict=False: the C wrote exactly n values
+        return Decoded(name, dict(zip(names, self._unpack(self._signals, n), strict=False)), self._counter[0],
+                       bool(self._crc_ok[0]), None, bad)
+
+    def encode(self, name: str, signals: SignalValues, counter: int, timestamp_s: float = 0.0) -> can.Message:
+        """``Codec.encode`` with the C packing and CRC (``EncodeError`` as the Python codec's)."""
+        args = self._msg_args.get(name)
+        if args is None:
+            return Codec.encode(self, name, signals, counter, timestamp_s)
+        frame_id, fd, brs = args
+        return can.Message(timestamp=timestamp_s, arbitration_id=frame_id, is_extended_id=False, is_fd=fd,
+                           bitrate_switch=brs, data=self._c_encode(name, signals, counter))
+
+
+def load_c_wire_codec(codec: Codec, ext_dir: str | Path = DEFAULT_EXTENSION_DIR) -> CWireCodec:
+    """``codec`` with its frames encoded and decoded in C (``DbcError`` if the build for
+    ``codec.source`` is missing or stale)."""
+    return CWireCodec(codec, load_extension(codec.source, ext_dir))
 
 
 def load_c_codec(dbc_path: str | Path = DEFAULT_DBC_PATH, ext_dir: str | Path = DEFAULT_EXTENSION_DIR) -> CCodec:

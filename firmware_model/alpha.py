@@ -86,10 +86,11 @@ class AlphaMap:
         travel = np.linspace(-corner.params.max_travel_m, corner.params.max_travel_m, n_travel)
         theta = np.linspace(theta_range_rad[0], theta_range_rad[1], n_theta)
         table = np.empty((n_travel, n_theta))
-        for i, z in enumerate(travel):
-            th_lw = geo.theta_lw_from_travel(corner.linkage, float(z))
-            for j, t in enumerate(theta):
-                table[i, j] = geo.installation(corner.linkage, th_lw, float(t))[2]
+        lk = corner.linkage
+        for i, z in enumerate(travel.tolist()):
+            th_lw = geo.theta_lw_from_travel(lk, z)
+            _, _, _, w1z, _, w2z = geo.wheel_state(lk, th_lw)
+            table[i] = [geo.installation_at_wheel(lk, th_lw, t, w1z, w2z)[2] for t in theta.tolist()]
         return cls(travel, theta, table)
 
     def lookup(self, travel_m: float, theta_sl_rad: float) -> float:

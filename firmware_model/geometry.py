@@ -148,6 +148,13 @@ def theta_sl_min(lk: np.ndarray, theta_lw: float) -> float:
 def installation(lk: np.ndarray, theta_lw: float, theta_sl: float) -> tuple[float, float, float]:
     """R_SD = ∂l/∂z_H (eq. 3), dR_SD/dz_H and α = −(1/R_SD) ∂l/∂θ_SL (eq. 5)."""
     _, _, _, w1z, _, w2z = wheel_state(lk, theta_lw)
+    return installation_at_wheel(lk, theta_lw, theta_sl, w1z, w2z)
+
+
+def installation_at_wheel(lk: np.ndarray, theta_lw: float, theta_sl: float, w1z: float, w2z: float
+                          ) -> tuple[float, float, float]:
+    """``installation`` with the wheel centre's dz/dθ_LW and d²z/dθ_LW² (``wheel_state``) already
+    known: a table over θ_SL at one wheel position computes them once."""
     _, l_lw, l_sl, l_lw_lw, _, _ = sd_state(lk, theta_lw, theta_sl)
     r_sd = l_lw / w1z
     dr_dzh = (l_lw_lw * w1z - l_lw * w2z) / (w1z * w1z * w1z)

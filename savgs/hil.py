@@ -262,6 +262,7 @@ class HilRequest:
     # Another program in the simulator's place (fault injection, replay): "{bus_yaml}" in it is
     # replaced by the run's bus config.
     sim_cmd_template: tuple[str, ...] | None = None
+    firmware: str | None = None   # python | c: the daemon's firmware build (None: the daemon YAML's)
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
@@ -286,6 +287,8 @@ def run_hil(req: HilRequest) -> HilRun:
     daemon_data["control_law"]["args"] = {"artifact": str(Path(req.artifact_path).resolve()),
                                           "vehicle": str(Path(req.vehicle_path).resolve()),
                                           "controller_config": str(Path(req.controller_config).resolve())}
+    if req.firmware is not None:
+        daemon_data["firmware"] = req.firmware
     daemon_data["paths"] = {"timing_histogram": str(work / "daemon_timing.json"),
                             "summary": str(work / "daemon_summary.json")}
     daemon_yaml = work / "daemon.yaml"

@@ -9,7 +9,10 @@ comes back and checks that recording in lockstep; ``--mode play`` only sends the
 RMS and mode shares. A log the daemon recorded itself (``savgs daemon --record``, metadata
 ``consumption_order``, or ``--consumption-order``) is replayed cycle by cycle exactly as the
 daemon drained it, with no drain-time guessing. ``--json``: DESIGN.md §8 keys ``frames``,
-``commands_compared``, ``mismatches``, ``max_abs_diff``, ``realtime_factor`` first, then the rest. Bad input is one
+``commands_compared``, ``mismatches``, ``max_abs_diff``, ``realtime_factor`` first, then the rest; in lockstep
+``realtime_factor`` is the log's duration over the command's wall time after start-up of the interpreter (DBC,
+configuration, log reading, law construction, replay, report; ``lockstep_realtime_factor``: the replay loop alone).
+``--firmware c|python`` picks the replayed ECU's build (daemon/firmware.py). Bad input is one
 line (file, problem, line or frame number) and exit status 2, with nothing written.
 """
 
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +55,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--firmware-config", default=str(DEFAULT_FIRMWARE_CONFIG), metavar="PATH",
                    help="firmware step YAML")
     p.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), help="daemon YAML (rate, validity, state)")
+    p.add_argument("--firmware", choices=("python", "c"),
+                   help="firmware build the replayed ECU runs: python (step and cantools codec) or c (the generated "
+                   "C step and codec); default: the daemon YAML's firmware")
     p.add_argument("--tol", type=float, default=DEFAULT_TOL, help=f"tolerance (default {DEFAULT_TOL:g})")
     p.add_argument("--exo-angle-deg", type=float, help="exogenous SL angle (default: metadata, else the log's)")
     p.add_argument("--cycle-latency-us", type=float, help="assumed drain-to-send time (default: metadata, else "
@@ -82,10 +89,12 @@ def replay_request(args: argparse.Namespace) -> ReplayRequest:
         cycle_latency_s=args.cycle_latency_us / US_PER_S if args.cycle_latency_us is not None else None,
         window_s=args.window_us / US_PER_S, evidence=not args.no_evidence, consumption_order=args.consumption_order,
         own_frames_received={"yes": True, "no": False}.get(args.own_frames), bus=args.bus,
-        bus_config=Path(args.bus_config), interface=args.interface, out_dir=Path(args.out) if args.out else None)
+        bus_config=Path(args.bus_config), interface=args.interface, out_dir=Path(args.out) if args.out else None,
+        firmware=args.firmware)
 
 
 def run(args: argparse.Namespace) -> int:
+    started_s = time.perf_counter()   # lockstep's realtime_factor counts from here (codec, log, law, replay)
     req = replay_request(args)
     codec = load_codec(DEFAULT_DBC_PATH)
     try:
@@ -94,8 +103,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"played {rep.frames_sent} sensor frames ({rep.send_errors} send errors) in {rep.wall_s:.1f} s",
                   file=sys.stderr)
             return 0
-        replay = session.replay_realtime if args.mode == "realtime" else session.replay_lockstep
-        report, result = replay(req, codec)
+        if args.mode == "realtime":
+            report, result = session.replay_realtime(req, codec)
+        else:
+            report, result = session.replay_lockstep(req, codec, started_s)
     except ReplayError as exc:
         raise UserError(str(exc)) from None
     if args.out is not None:

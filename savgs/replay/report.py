@@ -16,7 +16,7 @@ from typing import Any
 
 from daemon.state import State
 from dbc.codec import Codec
-from dbc.e2e import lost_between, message_counter
+from dbc.e2e import lost_between, profile_for_dlc
 from savgs.replay.contract import BODY_ACC, CMD_FRAME, SHIPPED_NETWORK, STATUS_FRAME
 from savgs.replay.lockstep import LockstepResult
 from savgs.replay.log import RecordedLog
@@ -69,12 +69,19 @@ def recorder_gaps(log: RecordedLog, consumption_order: bool = False) -> dict[str
     last: dict[str, int] = {}
     gaps: dict[str, int] = {}
     first: dict[str, float] = {}
+    own = (CMD_FRAME, STATUS_FRAME)
     for msg, name in zip(log.messages, log.names, strict=True):
-        if name is None or (consumption_order and msg.is_rx == (name in (CMD_FRAME, STATUS_FRAME))):
+        if name is None or (consumption_order and msg.is_rx == (name in own)):
             continue
-        counter = message_counter(msg)
-        if counter is None:
+        data = msg.data
+        # message_counter(msg) inlined (a pass over every frame of the log): classic frames whose data
+        # fill their DLC, the profile by length
+        if msg.is_fd or len(data) != msg.dlc:
             continue
+        profile = profile_for_dlc(len(data))
+        if len(data) <= profile.counter_byte:
+            continue
+        counter = data[profile.counter_byte] & profile.counter_mask
         prev = last.get(name)
         if prev is not None and (lost := lost_between(prev, counter)):
             gaps[name] = gaps.get(name, 0) + lost

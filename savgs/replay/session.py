@@ -11,9 +11,11 @@ and checks what comes back in lockstep; ``play`` only sends the sensor frames.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import tempfile
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +23,8 @@ from typing import Any
 
 from common.config import ConfigError, file_sha256
 from daemon.corner import ControlLaw
-from daemon.main import DaemonConfig, load_daemon_config, load_network, make_control_laws
+from daemon.firmware import check_firmware
+from daemon.main import DaemonConfig, ecu_codec, load_daemon_config, load_network, make_control_laws
 from dbc.bus import BusSetupError, load_bus_config, open_bus
 from dbc.codec import Codec
 from dbc.logs import read_meta
@@ -73,6 +76,29 @@ class ReplayRequest:
     bus_config: Path = DEFAULT_BUS_CONFIG     # realtime, play
     interface: str | None = None              # play: override the bus YAML's interface
     out_dir: Path | None = None               # realtime: keep the run's files here
+    firmware: str | None = None               # python | c (daemon/firmware.py); None: the daemon YAML's
+
+
+def daemon_config(req: ReplayRequest) -> DaemonConfig:
+    """The daemon YAML of ``req`` with ``req.firmware`` in place of its ``firmware`` (if given)."""
+    cfg = load_daemon_config(req.daemon_config)
+    if req.firmware is None:
+        return cfg
+    return dataclasses.replace(cfg, firmware=check_firmware(req.firmware, "--firmware", ""))
+
+
+def firmware_build(cfg: DaemonConfig, make_law: Callable[[], FirmwareController], firmware_config: Path
+                   ) -> Callable[[], ControlLaw]:
+    """``make_law`` as the firmware build of ``cfg`` runs it: the Python step, or its compiled twin (c)."""
+    if cfg.firmware != "c":
+        return make_law
+    from firmware_model.c_law import CFirmwareController, load_extension
+
+    try:
+        extension = load_extension(load_firmware_params(firmware_config).dtype)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+    return lambda: CFirmwareController(make_law(), extension)
 
 
 def exo_angle_deg(req: ReplayRequest, meta: dict | None, log: RecordedLog, codec: Codec, cfg: DaemonConfig) -> float:
@@ -117,7 +143,7 @@ def daemon_law(cfg: DaemonConfig, source: str) -> ControlLaw:
     return next(iter(make_control_laws(cfg, network, source).values()))
 
 
-def other_law(req: ReplayRequest, cfg: DaemonConfig) -> Callable[[], ControlLaw]:
+def other_law(req: ReplayRequest, cfg: DaemonConfig) -> Callable[[], FirmwareController]:
     """``req.controller``: the artifact, refused if stale against the YAML it was made from."""
     try:
         art_raw = load_artifact(req.controller)
@@ -136,7 +162,7 @@ def other_law(req: ReplayRequest, cfg: DaemonConfig) -> Callable[[], ControlLaw]
     return lambda: FirmwareController(art, design, params)
 
 
-def recorded_law(meta: dict | None, req: ReplayRequest) -> Callable[[], ControlLaw] | None:
+def recorded_law(meta: dict | None, req: ReplayRequest) -> Callable[[], FirmwareController] | None:
     """The controller the log was recorded with, if its artifact is still there unchanged."""
     ctl = (meta or {}).get("controller") or {}
     path = ctl.get("artifact")
@@ -151,9 +177,17 @@ def recorded_law(meta: dict | None, req: ReplayRequest) -> Callable[[], ControlL
     return lambda: FirmwareController(art, design, params)
 
 
-def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], LockstepResult]:
-    """Lockstep replay of ``req.log``: the report object and the result."""
-    cfg = load_daemon_config(req.daemon_config)
+def replay_lockstep(req: ReplayRequest, codec: Codec, started_s: float | None = None
+                    ) -> tuple[dict[str, Any], LockstepResult]:
+    """Lockstep replay of ``req.log``: the report object and the result. ``realtime_factor`` is the
+    log's duration over the wall time from ``started_s`` (``time.perf_counter``; default: this call)
+    to the finished report: configuration, codec, log reading, law construction and the replay."""
+    started_s = time.perf_counter() if started_s is None else started_s
+    cfg = daemon_config(req)
+    try:
+        codec = ecu_codec(cfg, codec, str(req.daemon_config) if req.firmware is None else "--firmware")
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
     log_path = Path(req.log)
     log = read_log(log_path, codec)
     meta = read_meta(log_path)
@@ -166,8 +200,9 @@ def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
                              "own_frames_received": setup.own_frames_received, "consumption_order": consumption,
                              "recorder_gaps": recorder_gaps(log, consumption)}
     if req.controller:
-        make_law = other_law(req, cfg)
-        baseline = None if consumption else recorded_law(meta, req)
+        make_law = firmware_build(cfg, other_law(req, cfg), req.firmware_config)
+        recorded = None if consumption else recorded_law(meta, req)
+        baseline = firmware_build(cfg, recorded, req.firmware_config) if recorded is not None else None
         schedule = None
         if baseline is not None:
             schedule = lockstep(log, codec, setup, baseline).decisions
@@ -202,7 +237,12 @@ def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
             extra["controller_changed_since_recording"] = file_sha256(artifact) != ctl["artifact_sha256"]
     if meta and isinstance(meta.get("daemon_summary"), dict):
         extra["daemon_summary_differences"] = summary_differences(result.ecu_summary, meta["daemon_summary"])
-    return {**result_json(result), **extra}, result
+    extra["firmware"] = cfg.firmware
+    report = {**result_json(result), **extra}
+    wall_s = time.perf_counter() - started_s
+    report.update(realtime_factor=result.duration_s / wall_s, wall_s=wall_s, lockstep_wall_s=result.wall_s,
+                  lockstep_realtime_factor=result.realtime_factor)
+    return report, result
 
 
 def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], LockstepResult]:
@@ -210,7 +250,7 @@ def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
     log_path = Path(req.log)
     log = read_log(log_path, codec)
     meta = read_meta(log_path) or {}
-    cfg = load_daemon_config(req.daemon_config)
+    cfg = daemon_config(req)
     keep = req.out_dir is not None
     work = Path(req.out_dir) if keep else Path(tempfile.mkdtemp(prefix="savgs-replay-"))
     template = (sys.executable, "-m", "savgs", "replay", str(log_path.resolve()), "--mode", "play",
@@ -221,7 +261,7 @@ def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
                          controller_config=str(req.controller_config or DEFAULT_CONTROLLER_CONFIG),
                          vehicle_path=str(req.vehicle_config), corner=req.corner, sim_config=str(DEFAULT_SIM_CONFIG),
                          daemon_config=str(req.daemon_config), bus_config=str(req.bus_config), workdir=work,
-                         record=True, sim_cmd_template=template)
+                         record=True, sim_cmd_template=template, firmware=req.firmware)
     try:
         run = run_hil(hil_req)
     except HilError as exc:
@@ -231,8 +271,9 @@ def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
     setup = ReplaySetup(cfg.ecu, cfg.rate_hz, cfg.max_frames_per_cycle, exo,
                         own_frames_received=run.bus != "vcan0", tol=req.tol, resolve=req.evidence,
                         cycle_latency_s=HIL_CYCLE_LATENCY_S, window_s=req.window_s)
-    law = daemon_law(cfg, str(req.daemon_config)) if not req.controller else other_law(req, cfg)()
-    check = lockstep(back, codec, setup, lambda: law)
+    law = (daemon_law(cfg, str(req.daemon_config)) if not req.controller
+           else firmware_build(cfg, other_law(req, cfg), req.firmware_config)())
+    check = lockstep(back, ecu_codec(cfg, codec, "--firmware"), setup, lambda: law)
     played = sum(1 for n in log.names if n in SENSOR_FRAMES)
     report = {**result_json(check), "frames": played, "realtime_factor": 1.0,
               "returned_log": str(returned) if keep else None, "bus": run.bus,
