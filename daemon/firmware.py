@@ -24,9 +24,9 @@ from typing import Literal
 
 from common.config import ConfigError
 from dbc.codec import Codec, DbcError
+from firmware_model.c_law import FIRMWARES
 
-Firmware = Literal["python", "c"]
-FIRMWARES: tuple[Firmware, ...] = ("python", "c")
+Firmware = Literal["python", "c"]   # = firmware_model.c_law.FIRMWARES
 FIRMWARE_FACTORIES: dict[str, str] = {"python": "firmware_model.step:load_control_law",
                                       "c": "firmware_model.c_law:load_c_control_law"}
 

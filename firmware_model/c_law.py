@@ -59,6 +59,8 @@ COMPILED_SOURCES = ("savgs_fw.h", "savgs_fw.c", "savgs_fw_config.h.in")
 # code is not -pedantic clean.
 EXT_FLAGS = ("-std=c99", "-O2")
 REBUILD = "python -m firmware_model.c_law build (make venv does it)"
+# The firmware builds: the Python step (the reference) and this compiled twin of it.
+FIRMWARES = ("python", "c")
 
 _CDEF = """
 typedef %(real)s savgs_fw_real;
@@ -250,6 +252,18 @@ def load_c_control_law(axle: str = "rear", artifact: str | None = None, vehicle:
     extension = load_extension(load_firmware_params(firmware, actuator).dtype, extension_dir)   # fail fast
     reference = load_control_law(axle, artifact, vehicle, firmware, actuator, controller_config)
     return CFirmwareController(reference, extension)
+
+
+def as_firmware(controller: FirmwareController | CFirmwareController, firmware: str
+                ) -> FirmwareController | CFirmwareController:
+    """The step as build ``firmware`` runs it: ``controller`` itself (python), or its compiled twin
+    (c; a ``CFirmwareController`` is kept as it is). ``ValueError`` for another name; the
+    extension's ``ConfigError`` (missing or stale build, file named) passes through."""
+    if firmware not in FIRMWARES:
+        raise ValueError(f"firmware must be one of {', '.join(FIRMWARES)}, got {firmware!r}")
+    if firmware == "python" or isinstance(controller, CFirmwareController):
+        return controller
+    return CFirmwareController(controller)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,7 +2,8 @@
 
 One job: run the full-car plant (``sim_bridge.full_car_plant``) passive (every SL locked at its
 nominal angle) and with SAVGS (each corner its axle's firmware step,
-``firmware_model.step.FirmwareController``, one instance per corner, on that corner's own four
+``firmware_model.step.FirmwareController``, or with ``firmware="c"`` its compiled twin
+``firmware_model.c_law.CFirmwareController``, one instance per corner, on that corner's own four
 sensor models of ``sim_bridge.sensors``: corner accelerometer on the body above the wheel,
 wheel-centre accelerometer, LVDT, encoder), and turn the runs into the DESIGN §8 full-car keys.
 
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from dbc.contract import control_rate_hz, load_contract
+from firmware_model.c_law import as_firmware
 from firmware_model.full_car import AXLES, DEFAULT_FULL_CAR_PATH, FullCarDesign, axle_artifact, load_full_car
 from firmware_model.step import DEFAULT_FIRMWARE_PATH, ControlInputs, FirmwareController, load_firmware_params
 from savgs import mil
@@ -86,6 +88,7 @@ class FullCarRequest:
     actuator_path: str = str(DEFAULT_ACTUATOR_PATH)
     firmware_path: str = str(DEFAULT_FIRMWARE_PATH)
     artifacts: Mapping[str, str] = dataclasses.field(default_factory=dict)  # axle -> path override
+    firmware: str = "python"   # the corner step's build: python (reference) | c (firmware_model.c_law)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -275,12 +278,14 @@ def corner_sensors(car: FullCarDesign, sensors_path: str, seed: int | None) -> l
     return streams
 
 
-def corner_controllers(car: FullCarDesign, firmware_path: str, artifacts: Mapping[str, str]
-                       ) -> list[FirmwareController]:
-    """One firmware step instance per corner, each from its axle's (checked) artifact."""
+def corner_controllers(car: FullCarDesign, firmware_path: str, artifacts: Mapping[str, str],
+                       firmware: str = "python") -> list[FirmwareController]:
+    """One firmware step instance per corner, each from its axle's (checked) artifact, in build
+    ``firmware`` (python, or c: each corner its own compiled twin, ``firmware_model.c_law``)."""
     params = load_firmware_params(firmware_path)
     arts = {axle: axle_artifact(car, axle, artifacts.get(axle)) for axle in AXLES}
-    return [FirmwareController(arts[c.axle], c.design, params) for c in car.corners]
+    return [as_firmware(FirmwareController(arts[c.axle], c.design, params), firmware)   # type: ignore[misc]
+            for c in car.corners]
 
 
 def run_request(req: FullCarRequest) -> FullCarResult:
@@ -292,7 +297,8 @@ def run_request(req: FullCarRequest) -> FullCarResult:
     inputs = full_car_inputs(car, req.scenarios_path, req.scenario, PLANT_STEP_S, req.duration_s, req.seed)
     if req.limits is not None:
         inputs = dataclasses.replace(inputs, limits=req.limits)
-    controllers = [] if req.passive_only else corner_controllers(car, req.firmware_path, req.artifacts)
+    controllers = [] if req.passive_only else corner_controllers(car, req.firmware_path, req.artifacts,
+                                                                 req.firmware)
     passive = run_passive(car, actuator, inputs)
     active = None
     if not req.passive_only:

@@ -98,6 +98,7 @@ def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioIn
     s_acc, s_unsprung, s_lvdt, s_enc = (sensors[k] for k in ("sprung_accel", "unsprung_accel", "lvdt", "encoder"))
     theta_min0 = corner.theta_sl_min0_rad
     two_pi = 2.0 * math.pi
+    i_acc, i_unsprung, i_travel, i_angle = plant.OUT_ZS_ACC, plant.OUT_ZU_ACC, plant.OUT_TRAVEL, plant.OUT_TH_SL
     clamped = 0
     plant.outputs_now(x, h[0], hd[0], f[0], setup.pv, setup.lk, setup.dv, now)  # JIT warm-up
     plant.rk4_run(x.copy(), 0, 1, inputs.dt_s, h, hd, f, 0.0, setup.pv, setup.lk, setup.dv, out)
@@ -105,9 +106,9 @@ def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioIn
     for j in range(n_cycles):
         k = j * sub
         plant.outputs_now(x, h[2 * k], hd[2 * k], f[2 * k], setup.pv, setup.lk, setup.dv, now)
-        meas = ControlInputs(s_acc.sample(now[plant.OUT_ZS_ACC]), s_unsprung.sample(now[plant.OUT_ZU_ACC]),
-                             s_lvdt.sample(now[plant.OUT_TRAVEL]),
-                             s_enc.sample((now[plant.OUT_TH_SL] - theta_min0) % two_pi))
+        true = now.tolist()   # Python floats: the sensor chain's round() on a numpy scalar costs ~10x more
+        meas = ControlInputs(s_acc.sample(true[i_acc]), s_unsprung.sample(true[i_unsprung]),
+                             s_lvdt.sample(true[i_travel]), s_enc.sample((true[i_angle] - theta_min0) % two_pi))
         if j == 0:
             controller.reset(meas, exo_rad)
         step = controller.step_detail(meas, exo_rad)

@@ -19,9 +19,10 @@ from typing import Any
 import can
 
 from daemon.ecu import EcuCore
-from daemon.main import DaemonConfig
+from daemon.main import DaemonConfig, ecu_codec
 from dbc.codec import Codec
 from dbc.contract import resolve_network
+from firmware_model.c_law import as_firmware
 from firmware_model.step import FirmwareController
 from sim_bridge.node import SimNode
 
@@ -45,11 +46,14 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
 
 def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: FirmwareController,
             exo_angle_deg: float, listener: can.Listener | None = None) -> SilResult:
-    """Run ``node``'s scenario to its end with the ECU cycle in the loop. ``listener`` (e.g. a
+    """Run ``node``'s scenario to its end with the ECU cycle in the loop, on the firmware build
+    ``daemon_cfg.firmware`` says (``law`` is the Python step; c runs its compiled twin and the C
+    codec). ``listener`` (e.g. a
     ``can.Logger``: ``savgs record --sil``) is given every frame put on the bus, in bus order."""
     network = resolve_network(codec, daemon_cfg.network_path)
-    ecu = EcuCore(daemon_cfg.ecu, codec, network, {c.name: law for c in network.corners}, rate_hz=daemon_cfg.rate_hz,
-                  exo_angle_deg=exo_angle_deg)
+    law = as_firmware(law, daemon_cfg.firmware)   # the daemon YAML's build: python, or the C step and codec
+    ecu = EcuCore(daemon_cfg.ecu, ecu_codec(daemon_cfg, codec), network, {c.name: law for c in network.corners},
+                  rate_hz=daemon_cfg.rate_hz, exo_angle_deg=exo_angle_deg)
     channel = f"savgs-sil-{uuid.uuid4().hex}"  # private channel: runs in one process never meet
     options = {"interface": "virtual", "channel": channel, "preserve_timestamps": True,
                "receive_own_messages": False}

@@ -55,6 +55,9 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), metavar="PATH", help="daemon YAML")
     t.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), metavar="PATH", help="simulator node YAML")
     t.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), metavar="PATH", help="bus YAML")
+    t.add_argument("--firmware", choices=("python", "c"),
+                   help="firmware build measured (default: the daemon YAML's); the other one runs right after "
+                   "for the same-run comparison (firmware_comparison: CPU and compute time of both)")
     t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     t.add_argument("--json", action="store_true", help="one JSON object on stdout")
     t.set_defaults(func=run)
@@ -79,6 +82,11 @@ def print_table(r: dict[str, Any]) -> None:
     for name, v in r["acceptance"].items():
         print(f"  {name:26s} {v['value']:10.1f}  limit {v['limit']:10.1f} ({v['what']}): "
               f"{'PASS' if v['pass'] else 'FAIL'}")
+    fc = r.get("firmware_comparison", {})
+    if "python" in fc and "c" in fc:
+        print(f"firmware {r['firmware']}; daemon cpu % python {fc['python']['cpu_percent']:.1f}, "
+              f"c {fc['c']['cpu_percent']:.1f}; compute p50 us python {fc['python']['compute_us']['p50']:.0f}, "
+              f"c {fc['c']['compute_us']['p50']:.0f} ({fc['order']})")
     print(f"bench wall time {r['bench']['wall_s']:.0f} s; files in {r['bench']['files_dir']}/..")
 
 
@@ -86,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
     req = BenchRequest(rate_hz=args.rate_hz, duration_s=args.duration, load=args.load, out_dir=Path(args.out),
                        wait=args.wait, rt_priority=args.rt_priority, phase_us=args.phase_us,
                        free_running=args.free_running, bus=args.bus, daemon_config=Path(args.daemon_config),
-                       sim_config=Path(args.sim_config), bus_config=Path(args.bus_config), plots=not args.no_plots)
+                       sim_config=Path(args.sim_config), bus_config=Path(args.bus_config), plots=not args.no_plots,
+                       firmware=args.firmware)
     try:
         report = run_bench(req)
     except BenchError as exc:

@@ -38,7 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _request(args: argparse.Namespace, scenario: str, **kw: Any) -> fcm.FullCarRequest:
     fields: dict[str, Any] = {"duration_s": args.duration, "seed": args.seed, "full_car_path": args.full_car_config,
                               "scenarios_path": args.scenarios_config, "sensors_path": args.sensors_config,
-                              "actuator_path": args.actuator_config, "firmware_path": args.firmware_config}
+                              "actuator_path": args.actuator_config, "firmware_path": args.firmware_config,
+                              "firmware": getattr(args, "firmware", None) or "python"}
     return fcm.FullCarRequest(scenario=scenario, **{**fields, **kw})
 
 

@@ -38,6 +38,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="hil: SocketCAN vcan0, udp_multicast in a lo-only namespace, or vcan0 when up")
     p.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), help="bus YAML (hil)")
     p.add_argument("--out", help="hil: keep the run's files (configs, logs, ground truth) in this directory")
+    p.add_argument("--firmware", choices=("python", "c"),
+                   help="firmware build: python (the reference step) or c (the generated C step; at sil/hil also the "
+                   "C codec); default python at mil, the daemon YAML's firmware at sil/hil")
     add_config_arguments(p)
     full_car.add_arguments(p)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -66,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--scenario {args.scenario}: not a quarter-car scenario ({', '.join(SCENARIO_NAMES)})")
     req = run_request(args, scenario=args.scenario, level=args.level, limits=args.limits, duration_s=args.duration,
                       seed=args.seed, passive_only=args.passive_only, bus=args.bus,
-                      out_dir=Path(args.out) if args.out else None)
+                      out_dir=Path(args.out) if args.out else None, firmware=args.firmware)
     report = runners.run(req).to_json()
     if args.json:
         emit_json(report)

@@ -30,7 +30,7 @@ def hil_request(req: RunRequest, setup: ScenarioSetup, workdir: Path, *, record:
                       artifact_path=str(req.controller or DEFAULT_ARTIFACT), controller_config=str(c.controller),
                       vehicle_path=str(c.vehicle), corner=req.corner, sim_config=str(c.sim),
                       daemon_config=str(c.daemon), bus_config=str(c.bus), workdir=workdir, seed=req.seed,
-                      limits=setup.inputs.limits, record=record)
+                      limits=setup.inputs.limits, record=record, firmware=req.firmware)
 
 
 def run_active(req: RunRequest, setup: ScenarioSetup, controller: FirmwareController) -> ActiveRun:

@@ -7,6 +7,7 @@ from daemon.yaml, the DBC codec) and run it with ``savgs.sil.run_sil``; the leve
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import can
@@ -35,6 +36,8 @@ def run_sil_pair(req: RunRequest, setup: ScenarioSetup, controller: FirmwareCont
     """Node and ECU of ``req`` run to the scenario's end; ``listener`` gets every frame (recording)."""
     sim_cfg = load_sim_config(req.configs.sim)
     daemon_cfg = load_daemon_config(req.configs.daemon)
+    if req.firmware is not None:
+        daemon_cfg = dataclasses.replace(daemon_cfg, firmware=req.firmware)
     codec, network = load_contract(sim_cfg.files.network)
     rate_hz = control_rate_hz(codec, network)
     node = SimNode(setup.corner, setup.actuator, setup.inputs, load_sensors(req.configs.sensors, rate_hz), codec,

@@ -67,6 +67,7 @@ class RunRequest:
     controller: Path | None = None     # controller artifact (JSON)
     bus: str = "auto"                  # HIL: vcan0 | isolated | auto
     out_dir: Path | None = None        # HIL: keep the run's files here (None: a temporary directory)
+    firmware: str | None = None        # python | c (c_law); None: python at MIL, the daemon YAML's at SIL/HIL
     configs: ConfigPaths = field(default_factory=ConfigPaths)
 
 

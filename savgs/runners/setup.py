@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from common.config import ConfigError
 from firmware_model.step import FirmwareController, load_firmware_params
 from firmware_model.vehicle import CornerDesign, corner_design, load_vehicle
 from savgs.controller_source import obtain_controller
@@ -48,7 +49,21 @@ def load_setup(req: RunRequest) -> ScenarioSetup:
 
 
 def load_controller(req: RunRequest, corner: CornerDesign) -> FirmwareController:
-    """The firmware step with the controller artifact of ``req`` (the default one rebuilt if stale)."""
+    """The firmware step with the controller artifact of ``req`` (the default one rebuilt if stale), as
+    ``req.firmware`` builds it (c: the compiled twin; None: the Python step, the level may still
+    swap it for the daemon YAML's build)."""
     artifact = obtain_controller(req.controller, config_path=req.configs.controller,
                                  vehicle_path=req.configs.vehicle, corner_name=req.corner)
-    return FirmwareController(artifact, corner, load_firmware_params(req.configs.firmware))
+    return firmware_step(FirmwareController(artifact, corner, load_firmware_params(req.configs.firmware)),
+                         req.firmware or "python")
+
+
+def firmware_step(controller: FirmwareController, firmware: str) -> FirmwareController:
+    """``controller`` as build ``firmware`` runs it (``firmware_model.c_law.as_firmware``); a missing or
+    stale C build is a ``UserError`` naming the extension."""
+    from firmware_model.c_law import as_firmware
+
+    try:
+        return as_firmware(controller, firmware)   # type: ignore[return-value]  (same interface)
+    except (ConfigError, ValueError) as exc:
+        raise UserError(f"--firmware {firmware}: {exc}") from None

@@ -1,12 +1,15 @@
 """One ``savgs bench timing`` run: cyclictest, then the daemon and the simulator, back to back.
 
-One job: run the two measurements in order and write the report, histograms and plots. Order:
+One job: run the measurements in order and write the report, histograms and plots. Order:
 **sequential**: cyclictest first, then the HIL loop (``savgs.hil.run_hil``: daemon and simulator
 as two processes on the isolated bus, random road A whose length is the duration). Run
 concurrently, cyclictest (SCHED_FIFO 80 on the daemon's CPU) and the daemon (SCHED_FIFO 80 on the
 same CPU) would delay each other's wake-ups: the figures would measure their interference, not the
 kernel and not the daemon. Back to back, both see the same machine within ~2 minutes, which is
-what "the baseline measured in the same run" can mean on a shared VM whose noise drifts.
+what "the baseline measured in the same run" can mean on a shared VM whose noise drifts. At the
+shipped rate a second HIL loop follows with the other firmware build (``firmware``: python or c,
+daemon/firmware.py), so ``firmware_comparison`` holds the daemon's CPU and compute time with both
+builds from the same run; the report's own keys are those of the first (the requested) build.
 
 Leaves nothing behind: cyclictest ends by its ``-D``; the load processes die with the bench; the
 HIL namespace ends with its last process (savgs.hil); every child is reaped in ``finally``
@@ -16,6 +19,7 @@ directory, the ground truth (tens of MB) is not.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import tempfile
@@ -40,7 +44,7 @@ from savgs.bench.timing.request import (
     preflight,
     stderr_log,
 )
-from savgs.hil import HilError, HilRequest, run_hil
+from savgs.hil import HilError, HilRequest, HilRun, run_hil
 from sim_bridge.node import load_sim_config
 from sim_bridge.scenarios import load_scenario
 
@@ -49,6 +53,7 @@ DAEMON_TIMING_FILE = "daemon_timing.json"
 CYCLICTEST_FILE = "cyclictest.txt"
 HISTOGRAM_PLOT = "lateness_histograms.png"
 TIMELINE_PLOT = "latency_over_time.png"
+OTHER_FIRMWARE = {"python": "c", "c": "python"}
 
 
 def _hil_request(req: BenchRequest, files: RateFiles, workdir: Path) -> HilRequest:
@@ -58,6 +63,42 @@ def _hil_request(req: BenchRequest, files: RateFiles, workdir: Path) -> HilReque
                       controller_config=str(files.controller_yaml), vehicle_path=str(req.vehicle), corner=CORNER,
                       sim_config=str(files.sim_yaml), daemon_config=str(files.daemon_yaml),
                       bus_config=str(req.bus_config), workdir=workdir)
+
+
+def _hil_run(hil_req: HilRequest, workdir: Path, out: Path, tag: str) -> tuple[HilRun, dict[str, Any]]:
+    """One HIL loop; its daemon timing file and logs copied to ``out``, ``workdir`` removed."""
+    try:
+        hil = run_hil(hil_req)
+        daemon_timing = json.loads((workdir / DAEMON_TIMING_FILE).read_text())
+        shutil.copyfile(workdir / DAEMON_TIMING_FILE, out / f"daemon_timing_{tag}.json")
+    except HilError as exc:
+        raise BenchError(f"{exc} (logs copied to {out})".replace(f"logs in {workdir}", "")) from None
+    finally:   # the logs are kept, the ground truth (tens of MB) is not
+        for name in ("daemon.log", "sim.log"):
+            if (workdir / name).exists():
+                shutil.copyfile(workdir / name, out / f"{name.removesuffix('.log')}_{tag}.log")
+        shutil.rmtree(workdir, ignore_errors=True)
+    return hil, daemon_timing
+
+
+def _firmware_figures(hil: HilRun) -> dict[str, Any]:
+    summary = hil.daemon_summary
+    timing = summary["timing"]
+    return {"firmware": summary.get("firmware"), "cpu_percent": summary["cpu_percent"],
+            "compute_us": timing["compute_us"], "wake_late_us": timing["wake_late_us"],
+            "sensor_to_command_us": timing["sensor_to_command_us"], "cycles": timing["cycles"]}
+
+
+def firmware_comparison(measured: str, hil: HilRun, other: tuple[str, HilRun] | None) -> dict[str, Any]:
+    """The daemon's CPU and timing with each firmware build, same bench run (python / c ratios)."""
+    if other is None:
+        return {"skipped": "the run's DBC is generated at this rate; the C codec is built from the shipped one"}
+    runs = {measured: _firmware_figures(hil), other[0]: _firmware_figures(other[1])}
+    py, c = runs["python"], runs["c"]
+    return {**runs, "order": f"{measured} first, then {other[0]}",
+            "cpu_ratio_python_to_c": py["cpu_percent"] / c["cpu_percent"] if c["cpu_percent"] else None,
+            "compute_p50_ratio_python_to_c": (py["compute_us"]["p50"] / c["compute_us"]["p50"]
+                                              if c["compute_us"]["p50"] else None)}
 
 
 def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
@@ -84,18 +125,17 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
         ct, ct_cpu = run_cyclictest(ct_cmd, req.duration_s, raw)
         log(f"cyclictest p99 {ct.histogram.percentile_us(P99):.0f} us, max {ct.max_us} us; "
             f"HIL {SCENARIO} {req.duration_s:g} s on the {req.bus} bus")
-        try:
-            hil = run_hil(hil_req)
-            daemon_timing = json.loads((workdir / DAEMON_TIMING_FILE).read_text())
-            shutil.copyfile(workdir / DAEMON_TIMING_FILE, out / f"daemon_timing_{rate_tag}.json")
-        except HilError as exc:
-            raise BenchError(f"{exc} (logs copied to {out})".replace(f"logs in {workdir}", "")) from None
-        finally:   # the logs are kept, the ground truth (tens of MB) is not
-            for name in ("daemon.log", "sim.log"):
-                if (workdir / name).exists():
-                    shutil.copyfile(workdir / name, out / f"{name.removesuffix('.log')}_{rate_tag}.log")
-            shutil.rmtree(workdir, ignore_errors=True)
+        hil, daemon_timing = _hil_run(hil_req, workdir, out, rate_tag)
+        other = None
+        if files.dbc is None:   # the shipped DBC: the other firmware build, same road, right after
+            other_build = OTHER_FIRMWARE[plan.daemon.firmware]
+            log(f"HIL {SCENARIO} {req.duration_s:g} s with firmware {other_build} (comparison)")
+            other_dir = Path(tempfile.mkdtemp(prefix="savgs-bench-hil-"))
+            other = other_build, _hil_run(dataclasses.replace(hil_req, firmware=other_build, workdir=other_dir),
+                                          other_dir, out, f"{rate_tag}_{other_build}")[0]
     report = build_report(req, plan, files, ct_cmd, ct, ct_cpu, hil, daemon_timing, n_load, qos)
+    report["firmware"] = plan.daemon.firmware
+    report["firmware_comparison"] = firmware_comparison(plan.daemon.firmware, hil, other)
     miss_threshold_us = plan.daemon.timing.miss_threshold_us
     if req.plots:
         from savgs.bench.timing.plots import latency_over_time, lateness_histograms

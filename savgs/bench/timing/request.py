@@ -5,7 +5,8 @@ that is not a finite positive number, a rate whose worst-case bus load exceeds 1
 configured bitrate (``daemon.main.check_bus_load``, frames sent every cycle at the daemon rate;
 above the 50 % design target it is allowed and said so), a phase outside the period, a wait
 strategy that needs RT priority (spin) where the daemon would not get it
-(``daemon.scheduler.make_waiter``), and a duration longer than the road record.
+(``daemon.scheduler.make_waiter``), a duration longer than the road record, and a missing or
+stale C firmware build (both builds run at the shipped rate: ``savgs.bench.timing.measurement``).
 """
 
 from __future__ import annotations
@@ -21,11 +22,15 @@ from typing import Any
 
 import yaml
 
+from common.config import ConfigError
+from daemon.firmware import firmware_codec
 from daemon.main import DaemonConfig, DaemonError, check_bus_load, check_phase, load_daemon_config
 from daemon.scheduler import SchedulerError, make_waiter
 from dbc.bus import load_bus_config as load_daemon_bus_config
 from dbc.codec import load_codec
 from dbc.contract import network_dbc_path
+from firmware_model.c_law import load_extension
+from firmware_model.step import load_firmware_params
 from savgs.paths import (
     DEFAULT_BUS_CONFIG,
     DEFAULT_CONTROLLER_CONFIG,
@@ -79,6 +84,7 @@ class BenchRequest:
     controller_config: Path = DEFAULT_CONTROLLER_CONFIG
     vehicle: Path = DEFAULT_VEHICLE_CONFIG
     artifact: Path | None = None          # a current controller artifact at rate_hz; None: found/synthesised
+    firmware: str | None = None           # the build measured (python | c); None: the daemon config's firmware
     plots: bool = True
 
 
@@ -125,13 +131,27 @@ def preflight(req: BenchRequest) -> Plan:
         sched["phase_us"] = req.phase_us
     if req.rt_priority is not None:
         data.setdefault("realtime", {})["sched_fifo_priority"] = req.rt_priority
+    if req.firmware is not None:
+        data["firmware"] = req.firmware
     with tempfile.TemporaryDirectory(prefix="savgs-bench-check-") as tmp:
         probe_yaml = Path(tmp) / "daemon.yaml"
         probe_yaml.write_text(yaml.safe_dump(data, sort_keys=False))
         # the run itself gets a DBC at this rate (prepare_rate_files); the checks take the rate as given
-        config = dataclasses.replace(load_daemon_config(probe_yaml), rate_hz=req.rate_hz)
+        shipped = load_daemon_config(probe_yaml)
+        config = dataclasses.replace(shipped, rate_hz=req.rate_hz)
     bus_config = load_daemon_bus_config(req.bus_config)
     codec = load_codec(network_dbc_path(config.network_path))
+    if not math.isclose(req.rate_hz, shipped.rate_hz):
+        if config.firmware == "c":
+            raise BenchError(f"--firmware c at {req.rate_hz:g} Hz: the C codec is built from the shipped DBC "
+                             f"({shipped.rate_hz:g} Hz), the run's DBC is generated at this rate; "
+                             "use --firmware python")
+    else:
+        try:   # both builds run (the other one as the same-run comparison): the C one must be built
+            firmware_codec("c", codec, str(req.daemon_config))
+            load_extension(load_firmware_params().dtype)
+        except ConfigError as exc:
+            raise BenchError(f"the C firmware is needed for the comparison: {exc}") from None
     try:
         load = check_bus_load(config, bus_config, codec.database)
         check_phase(config)
