@@ -296,3 +296,14 @@ def test_savgs_bump_improves_comfort(axle_artifacts):
     assert rep["energy_residual_rel"] <= 1e-6
     assert rep["savgs"]["cm_height_min_m"] > rep["passive"]["cm_height_min_m"]  # 120 deg lifts the car
     assert 0.0 < rep["savgs"]["power_peak_total_w"] <= 4 * 1500.0 * (1 + 1e-9)
+
+
+def test_c_firmware_gives_the_python_run(axle_artifacts):
+    """The full car with the generated C step on every corner (``firmware="c"``, one compiled twin per
+    corner) runs as with the Python step: same commands (float64: within 1e-9 rad/s), same body motion."""
+    runs = {f: fcm.run_request(fcm.FullCarRequest("road_c_lr", duration_s=0.5, artifacts=axle_artifacts,
+                                                  firmware=f)).savgs for f in ("python", "c")}
+    py, c = runs["python"], runs["c"]
+    assert np.max(np.abs(py.commands_rad_s)) > 0.05
+    assert np.max(np.abs(c.commands_rad_s - py.commands_rad_s)) <= 1e-9
+    assert np.allclose(c.out_b, py.out_b, rtol=1e-9, atol=1e-12) and c.clamped_cycles == py.clamped_cycles
