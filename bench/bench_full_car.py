@@ -5,7 +5,10 @@ Real-time factor = simulated seconds / (passive loop wall + SAVGS loop wall), as
 ``bench/bench_mil.py`` defines it for the quarter car; setup (road generation, JIT, synthesis)
 is excluded from both. Also printed: the plant alone (passive run) per simulated second, and
 the part of the SAVGS loop spent outside the compiled plant (four firmware steps, sixteen
-sensor samples per cycle, in Python).
+sensor samples per cycle, in Python). The SAVGS run is made with the Python and with the C
+firmware step (one compiled twin per corner, ``firmware_model.c_law``) in the same run; the
+headline ``full_car_c_firmware`` is the C one (the last of ``FIRMWARES``), and the two builds'
+largest command difference is printed as a check.
 
     PYTHONPATH=$PWD .venv/bin/python bench/bench_full_car.py [--duration 60]
 """
@@ -16,8 +19,12 @@ import argparse
 import json
 import os
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from dbc.contract import control_rate_hz, load_contract
+from firmware_model.c_law import FIRMWARES
 from firmware_model.full_car import load_full_car
 from firmware_model.step import FirmwareController, load_firmware_params
 from firmware_model.vehicle import corner_design, load_vehicle
@@ -63,23 +70,36 @@ def main() -> None:
     # The full car.
     car = load_full_car(CONFIG / "full_car.yaml")
     inputs = full_car_inputs(car, str(CONFIG / "scenarios.yaml"), SCENARIO, DT_S, args.duration)
-    controllers = fcm.corner_controllers(car, str(CONFIG / "firmware.yaml"), {})
     passive = fcm.run_passive(car, actuator, inputs)
-    active = fcm.run_savgs(car, actuator, inputs, controllers, fcm.corner_sensors(car, str(CONFIG / "sensors.yaml"),
-                                                                                  None))
+    builds: dict[str, Any] = {}
+    for firmware in FIRMWARES:   # same run, same road, same sensor seeds: the Python step, then the C one
+        controllers = fcm.corner_controllers(car, str(CONFIG / "firmware.yaml"), {}, firmware)
+        run = fcm.run_savgs(car, actuator, inputs, controllers, fcm.corner_sensors(car, str(CONFIG / "sensors.yaml"),
+                                                                                   None))
+        builds[firmware] = {"savgs_wall_s": run.wall_s,
+                            "realtime_factor": args.duration / (passive.wall_s + run.wall_s),
+                            "savgs_outside_plant_share": max(0.0, run.wall_s - passive.wall_s) / run.wall_s,
+                            "commands": run.commands_rad_s}
+    active = run
     wall = passive.wall_s + active.wall_s
     rt = args.duration / wall
+    agree = float(np.max(np.abs(builds["c"].pop("commands") - builds["python"].pop("commands"))))
     print(json.dumps({
         "bench": f"MIL {SCENARIO} passive + SAVGS, full car vs quarter car", "simulated_s": args.duration,
         "cpu": cpu,
-        "full_car": {"passive_wall_s": passive.wall_s, "savgs_wall_s": active.wall_s, "realtime_factor": rt,
-                     "plant_only_realtime_factor": args.duration / passive.wall_s,
-                     "savgs_outside_plant_share": max(0.0, active.wall_s - passive.wall_s) / active.wall_s,
-                     "energy_residual_rel": max(passive.energy_residual_rel(), active.energy_residual_rel())},
+        "full_car_c_firmware": {"passive_wall_s": passive.wall_s, "savgs_wall_s": active.wall_s,
+                                "realtime_factor": rt,
+                                "plant_only_realtime_factor": args.duration / passive.wall_s,
+                                "savgs_outside_plant_share": max(0.0, active.wall_s - passive.wall_s) / active.wall_s,
+                                "energy_residual_rel": max(passive.energy_residual_rel(),
+                                                           active.energy_residual_rel())},
         "baseline_quarter_car": {"passive_wall_s": q_passive.wall_s, "savgs_wall_s": q_active.wall_s,
                                  "realtime_factor": args.duration / q_wall},
         "cost_ratio_full_to_quarter": wall / q_wall,
-        "target_realtime_factor": 20.0, "target_met": rt >= 20.0,
+        "firmware": {**builds, "realtime_factor_ratio_c_to_python":
+                     builds["c"]["realtime_factor"] / builds["python"]["realtime_factor"],
+                     "max_command_difference_rad_s": agree},
+        "target_realtime_factor": 20.0, "target_met": rt >= 20.0, "machine_load_1min": os.getloadavg()[0],
     }, indent=2))
 
 

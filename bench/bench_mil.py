@@ -1,10 +1,13 @@
-"""Benchmark: MIL road C, 60 s simulated, SAVGS + passive (issue 3: ≥ 10× real time), and
-the firmware step's cost (issue 3: ≤ 5 µs median).
+"""Benchmark: MIL road C, 60 s simulated, SAVGS + passive, with the Python and the C firmware step in
+the same run (issue 3: >= 10x real time; issue 15: >= 100x with the C step), and the step's cost.
 
-The step is timed per call with perf_counter_ns over many calls; its baseline, measured in
-the same process right after, is the bare stacked matrix-vector product it contains
-(``np.dot(M, xy, out=...)``), so the ratio says what the conditioning, α lookup and
-clamps cost on top of the one operation DESIGN §4 budgets at ~1 µs.
+Real-time factor = simulated seconds / (passive loop wall + SAVGS loop wall); the passive run is
+shared, the SAVGS run is made once per build (``firmware_model.c_law.as_firmware``: the Python
+step, then its compiled twin) on the same road with fresh sensor models of the same seeds. The
+step is timed per call with perf_counter_ns over many calls; its baseline, measured in the same
+process right after, is the bare stacked matrix-vector product it contains
+(``np.dot(M, xy, out=...)``). The machine's 1-minute load average is printed beside the figures
+(a shared VM: absolute factors move with it, the same-run ratio much less).
 
     .venv/bin/python bench/bench_mil.py [--duration 60] [--steps 20000]
 """
@@ -14,12 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from dbc.contract import control_rate_hz, load_contract
+from firmware_model.c_law import FIRMWARES, as_firmware
 from firmware_model.step import ControlInputs, FirmwareController, load_firmware_params
 from firmware_model.vehicle import corner_design, load_vehicle
 from savgs import mil
@@ -53,27 +58,36 @@ def main() -> None:
                                  vehicle_path=str(CONFIG / "vehicle.yaml"), corner_name="rear")
     params = load_firmware_params(CONFIG / "firmware.yaml")
     inputs = scenario_inputs(load_scenario(CONFIG / "scenarios.yaml", "road_c"), DT_S, args.duration)
-    sensors = make_sensors(load_sensors(CONFIG / "sensors.yaml", control_rate_hz(*load_contract())))
+    sensor_config = load_sensors(CONFIG / "sensors.yaml", control_rate_hz(*load_contract()))
     t0 = time.perf_counter()
     passive = mil.run_passive(corner, actuator, inputs)
-    active = mil.run_savgs(corner, actuator, inputs, FirmwareController(artifact, corner, params), sensors)
+    builds: dict[str, dict[str, float]] = {}
+    for firmware in FIRMWARES:   # same run, same road, same sensor noise (fresh sensor models each)
+        controller = as_firmware(FirmwareController(artifact, corner, params), firmware)
+        active = mil.run_savgs(corner, actuator, inputs, controller, make_sensors(sensor_config))
+        builds[firmware] = {"savgs_wall_s": active.wall_s, "loop_wall_s": passive.wall_s + active.wall_s,
+                            "realtime_factor": args.duration / (passive.wall_s + active.wall_s)}
     total_wall = time.perf_counter() - t0
 
-    ctrl = FirmwareController(artifact, corner, params)
     meas = ControlInputs(0.3, -2.0, 0.004, math.radians(91.0))
     exo = math.radians(90.0)
-    ctrl.reset(meas, exo)
-    step_ns = _median_ns(lambda: ctrl.step(meas, exo), args.steps)
+    for firmware in FIRMWARES:
+        ctrl = as_firmware(FirmwareController(artifact, corner, params), firmware)
+        ctrl.reset(meas, exo)
+        builds[firmware]["firmware_step_median_us"] = _median_ns(lambda c=ctrl: c.step(meas, exo), args.steps) / 1e3
     m = artifact.stacked.copy()
     xy = np.zeros(m.shape[1])
     buf = np.zeros(m.shape[0])
     matvec_ns = _median_ns(lambda: np.dot(m, xy, out=buf), args.steps)
+    py, c = builds["python"], builds["c"]
     print(json.dumps({
-        "bench": "MIL road_c passive + SAVGS", "simulated_s": args.duration,
-        "loop_wall_s": passive.wall_s + active.wall_s, "total_wall_s_incl_setup": total_wall,
-        "realtime_factor": args.duration / (passive.wall_s + active.wall_s),
-        "firmware_step_median_us": step_ns / 1e3, "baseline_matvec_median_us": matvec_ns / 1e3,
-        "ratio_step_to_matvec": step_ns / matvec_ns,
+        "bench": "MIL road_c passive + SAVGS, Python and C firmware step", "simulated_s": args.duration,
+        "passive_wall_s": passive.wall_s, "total_wall_s_incl_setup": total_wall, **builds,
+        "realtime_factor_ratio_c_to_python": c["realtime_factor"] / py["realtime_factor"],
+        "target_realtime_factor_c": 100.0, "target_met": c["realtime_factor"] >= 100.0,
+        "baseline_matvec_median_us": matvec_ns / 1e3,
+        "ratio_step_to_matvec": {f: b["firmware_step_median_us"] * 1e3 / matvec_ns for f, b in builds.items()},
+        "machine_load_1min": os.getloadavg()[0],
     }, indent=2))
 
 

@@ -1,22 +1,20 @@
-"""Lockstep replay speed against real time (issue 6 acceptance: >= 50x for a 60 s log).
+"""Lockstep replay speed against real time, Python and C firmware builds in the same run (issue 6 and
+issue 15 acceptance: >= 50x for a 60 s log with ``--firmware c``).
 
-One job: time ``savgs.replay`` on a recorded log (default: a 60 s road_a SIL run recorded
-into a temporary directory first) and say where the time goes. Measured in the same run:
-``read_log`` (and python-can's reader alone inside it), ``lockstep`` with the log in memory
-(and the control law's construction inside it), and the floor the replay cannot beat: the
-daemon's cycle code alone (``EcuCore.cycle`` fed the same frames, no log reading, no
-comparison). Prints one JSON object: the log's duration, the end-to-end factor (log seconds
-per wall second of read + replay, ``realtime_factor``), the replay-only factor, the floor's
-factor, and the split in seconds and µs per cycle. Each part is timed once per round, the
-parts in turn; the fastest of ``--repeat`` rounds counts. Benchmark, not a test: nothing is
+One job: time ``savgs replay LOG --firmware F`` on a recorded log (default: a 60 s road_a SIL run
+recorded into a temporary directory first) for both builds (daemon/firmware.py: python = the
+Python step and cantools codec, c = the generated C step and codec) and say where the time goes.
+Measured in the same rounds: python-can's reader alone and ``read_log`` (shared by both builds),
+and per build: end to end (``session.replay_lockstep`` as the command runs it after the
+interpreter's start-up: config, DBC, log reading, law construction, lockstep, report: the JSON's
+``realtime_factor``), the lockstep loop alone, the control law's construction, and the floor the
+replay cannot beat: the daemon's cycle code alone (``EcuCore.cycle`` fed the same frames, no log
+reading, no comparison). Each part is timed once per round, the parts in turn; the fastest of
+``--repeat`` rounds counts. Also printed: the machine's 1-minute load average (a shared VM: the
+absolute figures move with it, the python/c ratios much less). Benchmark, not a test: nothing is
 asserted (DESIGN.md §7).
 
-    .venv/bin/python bench/bench_replay.py [LOG] [--repeat N] [--control-law MODULE:FUNCTION]
-
-``--control-law`` replaces config/daemon.yaml's ``control_law.factory`` (same arguments), e.g.
-``firmware_model.c_law:load_c_control_law`` for the compiled firmware step; the configured
-law's replay and ECU-cycle floor are then timed in the same rounds too (``baseline``), so the
-two laws compare within one run.
+    .venv/bin/python bench/bench_replay.py [LOG] [--repeat N]
 """
 
 from __future__ import annotations
@@ -24,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import tempfile
 import time
@@ -37,19 +36,19 @@ sys.path.insert(0, str(REPO))
 import can  # noqa: E402
 
 from daemon.ecu import EcuCore, status_period_cycles  # noqa: E402
-from daemon.main import DaemonConfig, load_daemon_config, load_network, make_control_laws  # noqa: E402
+from daemon.main import DaemonConfig, ecu_codec, load_daemon_config, load_network, make_control_laws  # noqa: E402
 from dbc.codec import Codec, load_codec  # noqa: E402
 from dbc.logs import read_meta  # noqa: E402
+from firmware_model.c_law import FIRMWARES  # noqa: E402
 from savgs.cli import main as savgs_main  # noqa: E402
 from savgs.replay import (  # noqa: E402
     SENSOR_FRAMES,
-    LockstepResult,
     RecordedLog,
     ReplaySetup,
     gc_paused,
-    lockstep,
     plan_cycles,
     read_log,
+    session,
 )
 
 DEFAULT_SCENARIO = "road_a"
@@ -86,8 +85,9 @@ def _python_can_read(path: Path) -> int:
 
 
 def _floor_s(log: RecordedLog, codec: Codec, cfg: DaemonConfig, setup: ReplaySetup) -> float:
-    """EcuCore.cycle alone on the default schedule: the daemon's own cost per cycle."""
-    plan = plan_cycles(log, cfg.rate_hz, status_period_cycles(codec, load_network(cfg)[1], cfg.rate_hz))
+    """EcuCore.cycle alone on the default schedule: the daemon's own cost per cycle (``cfg``'s firmware build)."""
+    network = load_network(cfg)[1]
+    plan = plan_cycles(log, cfg.rate_hz, status_period_cycles(codec, network, cfg.rate_hz))
     sensors = [(m, a) for m, n, a in zip(log.messages, log.names, log.arrival_s, strict=True) if n in SENSOR_FRAMES]
     batches, p = [], 0
     for slot in plan.slots:
@@ -97,8 +97,7 @@ def _floor_s(log: RecordedLog, codec: Codec, cfg: DaemonConfig, setup: ReplaySet
             q += 1
         batches.append((cut, [m for m, _ in sensors[p:q]]))
         p = q
-    network = load_network(cfg)[1]
-    core = EcuCore(cfg.ecu, codec, network, make_control_laws(cfg, network), rate_hz=cfg.rate_hz,
+    core = EcuCore(cfg.ecu, ecu_codec(cfg, codec), network, make_control_laws(cfg, network), rate_hz=cfg.rate_hz,
                    exo_angle_deg=setup.exo_angle_deg)
     with gc_paused():
         t0 = time.perf_counter()
@@ -107,31 +106,36 @@ def _floor_s(log: RecordedLog, codec: Codec, cfg: DaemonConfig, setup: ReplaySet
         return time.perf_counter() - t0
 
 
-def _law(cfg: DaemonConfig) -> object:
-    return next(iter(make_control_laws(cfg, load_network(cfg)[1]).values()))
+def _end_to_end(path: Path, firmware: str) -> tuple[float, dict[str, Any]]:
+    """What ``savgs replay LOG --firmware F --json`` does after the interpreter's start-up, timed."""
+    t0 = time.perf_counter()
+    report, _ = session.replay_lockstep(session.ReplayRequest(log=path, firmware=firmware), load_codec(), t0)
+    return time.perf_counter() - t0, report
 
 
-def _one_round(path: Path, codec: Codec, cfg: DaemonConfig, baseline: DaemonConfig | None, setup: ReplaySetup,
-               order: dict[str, Any]) -> tuple[dict[str, float], RecordedLog, LockstepResult]:
-    """Each part timed once, in turn (a busy moment of the machine then hits them alike)."""
-    times: dict[str, float] = {}
-    times["python_can_read_s"], _ = _timed_s(lambda: _python_can_read(path))
-    times["read_s"], log = _timed_s(lambda: read_log(path, codec))
-    times["law_build_s"], _ = _timed_s(lambda: _law(cfg))
-    times["replay_s"], result = _timed_s(lambda: lockstep(log, codec, setup, lambda: _law(cfg), **order))
-    times["ecu_cycle_only_s"] = _floor_s(log, codec, cfg, setup)
-    if baseline is not None:
-        times["baseline_replay_s"], _ = _timed_s(
-            lambda: lockstep(log, codec, setup, lambda: _law(baseline), **order))
-        times["baseline_ecu_cycle_only_s"] = _floor_s(log, codec, baseline, setup)
-    return times, log, result
+def _one_round(path: Path, codec: Codec, cfgs: dict[str, DaemonConfig], setup: ReplaySetup
+               ) -> tuple[dict[str, dict[str, float]], RecordedLog, dict[str, dict[str, Any]]]:
+    """Each part timed once, in turn, for each build (a busy moment of the machine then hits them alike)."""
+    times: dict[str, dict[str, float]] = {f: {} for f in cfgs}
+    reports: dict[str, dict[str, Any]] = {}
+    shared: dict[str, float] = {}
+    shared["python_can_read_s"], _ = _timed_s(lambda: _python_can_read(path))
+    shared["read_s"], log = _timed_s(lambda: read_log(path, codec))
+    for firmware, cfg in cfgs.items():
+        t = times[firmware]
+        t.update(shared)
+        t["end_to_end_s"], reports[firmware] = _end_to_end(path, firmware)
+        t["lockstep_s"] = reports[firmware]["lockstep_wall_s"]
+        t["law_build_s"], _ = _timed_s(lambda cfg=cfg: next(iter(make_control_laws(cfg, load_network(cfg)[1])
+                                                                   .values())))
+        t["ecu_cycle_only_s"] = _floor_s(log, codec, cfg, setup)
+    return times, log, reports
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", nargs="?", help="recorded log (default: record a 60 s road_a SIL run first)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs of each part; the fastest counts")
-    ap.add_argument("--control-law", default=None, help="control_law.factory to use instead of daemon.yaml's")
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error("--repeat must be at least 1")
@@ -139,37 +143,33 @@ def main() -> int:
         path = Path(args.log) if args.log else record_log(Path(tmp))
         meta = read_meta(path) or {}
         codec = load_codec()
-        cfg = load_daemon_config()
-        baseline = cfg if args.control_law else None
-        if args.control_law:
-            cfg = dataclasses.replace(cfg, control_law=dataclasses.replace(cfg.control_law, factory=args.control_law))
-        setup = ReplaySetup(cfg.ecu, cfg.rate_hz, cfg.max_frames_per_cycle, meta.get("exo_angle_deg", 90.0),
+        base = load_daemon_config()
+        cfgs = {f: dataclasses.replace(base, firmware=f) for f in FIRMWARES}
+        setup = ReplaySetup(base.ecu, base.rate_hz, base.max_frames_per_cycle, meta.get("exo_angle_deg", 90.0),
                             own_frames_received=bool(meta.get("daemon_receives_own_frames")),
                             cycle_latency_s=float(meta.get("cycle_latency_s", 0.0)))
-        order = {"consumption_order": bool(meta.get("consumption_order")),
-                 "final_shutdown": meta.get("final_shutdown")}
-        best: dict[str, float] = {}
+        best: dict[str, dict[str, float]] = {f: {} for f in cfgs}
         for _ in range(args.repeat):
-            times, log, result = _one_round(path, codec, cfg, baseline, setup, order)
-            best = {k: min(v, best.get(k, v)) for k, v in times.items()}
-        read_s, replay_s, floor_s, law_s = (best[k] for k in ("read_s", "replay_s", "ecu_cycle_only_s", "law_build_s"))
-        duration, cycles = log.duration_s, result.cycles
-        total_s = read_s + replay_s
-        harness_s = replay_s - floor_s - law_s
-        out = {"log": str(path), "repeat": args.repeat, "control_law": cfg.control_law.factory,
-               "duration_s": duration, "frames": len(log.messages),
-               "cycles": cycles, "mismatches": result.mismatches, "resolved_cycles": result.resolved_cycles,
-               "target_factor": TARGET_FACTOR,
-               "realtime_factor": duration / total_s, "replay_only_factor": duration / replay_s,
-               "ecu_cycle_only_factor": duration / floor_s,
-               "wall_s": total_s, **best, "harness_s": harness_s,
-               "us_per_cycle": {"end_to_end": US_PER_S * total_s / cycles, "read": US_PER_S * read_s / cycles,
-                                "replay": US_PER_S * replay_s / cycles, "ecu_cycle": US_PER_S * floor_s / cycles,
-                                "harness": US_PER_S * harness_s / cycles}}
-        if baseline is not None:
-            out["baseline"] = {"control_law": baseline.control_law.factory,
-                               "replay_s_ratio": best["baseline_replay_s"] / replay_s,
-                               "ecu_cycle_only_s_ratio": best["baseline_ecu_cycle_only_s"] / floor_s}
+            times, log, reports = _one_round(path, codec, cfgs, setup)
+            for f in cfgs:
+                best[f] = {k: min(v, best[f].get(k, v)) for k, v in times[f].items()}
+        duration = log.duration_s
+        out: dict[str, Any] = {"log": str(path), "repeat": args.repeat, "duration_s": duration,
+                               "frames": len(log.messages), "target_factor": TARGET_FACTOR, "machine_load_1min":
+                               os.getloadavg()[0], "cpus": os.cpu_count()}
+        for f in cfgs:
+            b, rep = best[f], reports[f]
+            cycles = rep["cycles"]
+            out[f] = {"mismatches": rep["mismatches"], "commands_compared": rep["commands_compared"],
+                      "realtime_factor": duration / b["end_to_end_s"],
+                      "lockstep_only_factor": duration / b["lockstep_s"],
+                      "ecu_cycle_only_factor": duration / b["ecu_cycle_only_s"], **b,
+                      "us_per_cycle": {"end_to_end": US_PER_S * b["end_to_end_s"] / cycles,
+                                       "read": US_PER_S * b["read_s"] / cycles,
+                                       "lockstep": US_PER_S * b["lockstep_s"] / cycles,
+                                       "ecu_cycle": US_PER_S * b["ecu_cycle_only_s"] / cycles}}
+        out["ratio_python_to_c"] = {k: best["python"][k] / best["c"][k]
+                                    for k in ("end_to_end_s", "lockstep_s", "ecu_cycle_only_s", "law_build_s")}
         print(json.dumps(out, indent=1))
     return 0
 
