@@ -155,7 +155,8 @@ class EcuCore:
         stepped = False
         for k, corner in enumerate(self.corners):   # inputs and allowed: one entry per corner, in order
             commands.append(corner.update(inputs[k], allowed[k]))
-            stepped = stepped or corner.stepped
+            if corner.stepped:
+                stepped = True
         self._updated = True
         self.stepped = stepped
         self.newest_input_timestamp_s = self.reader.newest_timestamp_s()

@@ -279,6 +279,7 @@ class InputAdapter:
         self._readers = tuple(_CornerReader(c, self.validity.by_name) for c in network.corners)
         self._drive_fault_invalid = drive_fault_is_invalid
         self.ingest = self.validity.ingest
+        self.newest_timestamp_s = self.validity.newest_timestamp_s
         self.drive_fault_cycles = 0
 
     def read(self, now_s: float) -> tuple[CornerInputs, ...]:
@@ -288,8 +289,10 @@ class InputAdapter:
         for r in self._readers:
             valid = complete = True
             for s in r.frames:   # plain loops: this runs every cycle
-                valid = valid and s.valid
-                complete = complete and s.signals is not None
+                if not s.valid:
+                    valid = False
+                if s.signals is None:
+                    complete = False
             values = None
             fault = False
             if complete:
@@ -301,9 +304,6 @@ class InputAdapter:
                 valid = False
             out.append(CornerInputs(r.name, valid, fault, values))
         return tuple(out)
-
-    def newest_timestamp_s(self) -> float:
-        return self.validity.newest_timestamp_s()
 
     @property
     def frames(self) -> tuple[InputState, ...]:

@@ -42,6 +42,7 @@ class OutputAdapter:
         self._sender = E2ESender(codec)
         self._timing = timing
         self._frames = {f: dict.fromkeys(codec.frames[f].signal_names, 0) for f in network.command_frames}
+        self._frame_items = tuple(self._frames.items())
         # per corner, in the network's order: (frame signals, signal name) of mode, speed and angle
         roles = ("mode", "sl_speed_cmd_rad_s", "sl_angle_cmd_rad")
         self._slots = tuple(tuple((self._frames[c.command[r].frame], c.command[r].signal) for r in roles)
@@ -66,7 +67,9 @@ class OutputAdapter:
             speed[speed_sig] = cmd.sl_speed_cmd_rad_s
             angle[angle_sig] = cmd.sl_angle_cmd_rad
         encode = self._sender.encode
-        out = [encode(frame, signals, now_s) for frame, signals in self._frames.items()]
+        out = []
+        for frame, signals in self._frame_items:
+            out.append(encode(frame, signals, now_s))
         self.commands_built += 1
         return out
 

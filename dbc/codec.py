@@ -167,9 +167,17 @@ class _Frame:
         self.bounds = tuple((name, lo, hi) for name, (lo, hi) in spec.ranges.items())
         # A received raw value is in range if some in-range physical value rounds to it:
         # widen by half a quantisation step so raw*scale float noise at the ends is no fault.
-        half_step = {sig.name: HALF * abs(sig.scale) for sig in message.signals}
-        self.decode_bounds = tuple((name, lo - half_step[name], hi + half_step[name])
-                                   for name, lo, hi in self.bounds)
+        # Only signals whose raw field can encode a value outside that are checked (a 1-bit
+        # flag of range [0, 1] cannot be out of range): the decode runs for every frame received.
+        by_name = {sig.name: sig for sig in message.signals}
+        bounds = []
+        for name, lo, hi in self.bounds:
+            sig = by_name[name]
+            half = HALF * abs(sig.scale)
+            reach_lo, reach_hi = _physical_reach(sig)
+            if reach_lo < lo - half or reach_hi > hi + half:
+                bounds.append((name, lo - half, hi + half))
+        self.decode_bounds = tuple(bounds)
 
 
 class Codec:
@@ -299,6 +307,16 @@ class Codec:
         except KeyError:
             known = ", ".join(self._by_name)
             raise EncodeError(name, None, f"no such frame in {self._source} (known: {known})") from None
+
+
+def _physical_reach(sig: Any) -> tuple[float, float]:
+    """The physical values a signal's raw field can carry (its bit length, sign, scale, offset)."""
+    if sig.is_signed:
+        raw_lo, raw_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+    else:
+        raw_lo, raw_hi = 0, (1 << sig.length) - 1
+    ends = (raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset)
+    return min(ends), max(ends)
 
 
 def load_database(path: str | Path = DEFAULT_DBC_PATH) -> Database:

@@ -24,7 +24,7 @@ data IDs (tests/test_dbc.py, tests/test_fd_wire.py).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import TYPE_CHECKING
 
@@ -82,14 +82,13 @@ class E2EProfile:
     data_id_max: int
     min_dlc: int            # the CRC and counter bytes themselves
     crc: Callable[[bytes, int], int]
+    # derived from counter_bits; plain fields, not properties: read for every frame sent or received
+    counter_mask: int = field(init=False)
+    counter_modulo: int = field(init=False)
 
-    @property
-    def counter_mask(self) -> int:
-        return (1 << self.counter_bits) - 1
-
-    @property
-    def counter_modulo(self) -> int:
-        return 1 << self.counter_bits
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "counter_modulo", 1 << self.counter_bits)
+        object.__setattr__(self, "counter_mask", (1 << self.counter_bits) - 1)
 
     def protect(self, payload: bytes, data_id: int) -> bytes:
         """``payload`` with its CRC bytes set for ``data_id`` (cantools' ``apply_profileN_crc``)."""
@@ -150,18 +149,19 @@ def lost_between(previous: int, counter: int, modulo: int = COUNTER_MODULO) -> i
 class E2ESender:
     """Alive counters of the frames one node sends (all start at 0)."""
 
-    __slots__ = ("_codec", "_counters")
+    __slots__ = ("_codec", "_counters", "_modulo")
 
     def __init__(self, codec: Codec) -> None:
         self._codec = codec
         self._counters: dict[str, int] = {}
+        self._modulo = {name: spec.e2e.counter_modulo for name, spec in codec.frames.items()}
 
     def encode(self, frame: str, signals: Mapping[str, float], timestamp_s: float) -> can.Message:
         """Frame ``frame`` with the next counter (``codec.encode``'s errors pass through; the
         counter advances only when the frame was built, modulo the frame's profile)."""
         counter = self._counters.get(frame, 0)
         msg = self._codec.encode(frame, signals, counter, timestamp_s)
-        self._counters[frame] = next_counter(counter, self._codec.frame(frame).e2e.counter_modulo)
+        self._counters[frame] = (counter + 1) % self._modulo[frame]
         return msg
 
     def counter(self, frame: str) -> int:
