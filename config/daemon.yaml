@@ -93,3 +93,8 @@ timing:                         # daemon/timing.py
 paths:                          # written atomically on exit
   timing_histogram: out/daemon_timing.json
   summary: out/daemon_summary.json
+
+service:                        # under systemd Type=notify (daemon/service.py, deploy/systemd/savgs-ecu.service)
+  # WATCHDOG=1 from the loop every this fraction of WatchdogSec: sd_watchdog_enabled(3) asks for < 1/2;
+  # 1/4 still holds after one dropped ping plus one long cycle.
+  watchdog_ping_fraction: 0.25

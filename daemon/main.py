@@ -32,6 +32,10 @@ last; ``<log>.meta.json`` (``dbc.logs``) says so with ``consumption_order``. Loc
 needs no guessing: the input frames between two recorded commands are what that cycle
 drained, and the command's timestamp is its ``now_s`` (savgs/replay.py).
 
+Under a service supervisor (systemd ``Type=notify``, ``$NOTIFY_SOCKET``) the loop says READY=1
+after its first cycle, feeds the watchdog from completed cycles and says STOPPING=1 on the way
+out (daemon/service.py); without one nothing of it runs.
+
 The control laws come from ``make_control_laws``: the ``control_law.factory``
 ("module:function") of config/daemon.yaml, called once per corner as
 ``factory(axle=..., **args)`` and refused if it reports a ``rate_hz`` other than the DBC's;
@@ -58,10 +62,12 @@ from common.clock import grid_deadline_ns, realtime_offset_ns
 from common.config import ConfigError, bounded, build, read_yaml
 from common.paths import config_file
 from common.rt import RealtimeConfig, RealtimeSetup, has_rt_priority, timer_slack_ns
+from common.sdnotify import NotifyError
 from common.signals import StopFlag, stop_on_signals
 from common.units import NS_PER_S, NS_PER_US, PERCENT, US_PER_S
 from daemon.ecu import ControlLaw, EcuConfig, EcuCore, check_ecu_wiring
 from daemon.scheduler import Scheduler, SchedulerConfig, input_poll_s, make_waiter, sensor_period_start_s
+from daemon.service import DaemonService, ServiceConfig
 from daemon.timing import CycleTiming, TimingConfig
 from dbc.bus import DEFAULT_BUS_PATH, BusConfig, BusSetupError, bus_kwargs, load_bus_config, open_bus
 from dbc.busload import bus_load
@@ -107,6 +113,7 @@ class DaemonConfig:
     timing: TimingConfig
     paths: PathsConfig
     network: str | None = None    # the wire contract (dbc/contract.py); None: the shipped config/network.yaml
+    service: ServiceConfig = field(default_factory=ServiceConfig)   # under systemd (daemon/service.py)
 
     @property
     def network_path(self) -> Path:
@@ -209,6 +216,17 @@ def check_record_path(path: str | Path) -> Path:
     return Path(path)
 
 
+def _open_service(config: DaemonConfig, bus_config: BusConfig) -> DaemonService:
+    """The supervisor link of this run (off without ``$NOTIFY_SOCKET``); a malformed environment is a
+    ``DaemonError``."""
+    bus = bus_kwargs(bus_config)
+    status = f"ECU cycling at {config.rate_hz:g} Hz on {bus['interface']} {bus.get('channel', '')}".rstrip()
+    try:
+        return DaemonService.from_env(config.service, status)
+    except NotifyError as exc:
+        raise DaemonError(f"service supervisor: {exc}") from None
+
+
 def _open_recorder(path: str | Path) -> FrameRecorder:
     try:
         return FrameRecorder(check_record_path(path))
@@ -263,6 +281,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
+    service = _open_service(config, bus_config)
     recorder = _open_recorder(record_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop
@@ -274,6 +293,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     except Exception:
         rt.restore()
         signals.close()
+        service.close()
         if recorder is not None:
             recorder.close()
         raise
@@ -295,10 +315,12 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
-        scheduler.run(body, stop, end_ns, first_ns)
+        scheduler.run(body, stop, end_ns, first_ns, heartbeat=service.heartbeat)
         if not stop.requested:
             stop.request("duration reached")
     finally:
+        service.stopping(stop.reason)
+        service.close()
         elapsed_s = (time.monotonic_ns() - start_ns) / NS_PER_S
         cpu_s = time.process_time() - cpu_start_s
         if bus is not None:
@@ -335,6 +357,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "ecu": core.summary(),
         "timing": timing.summary(),
         "timing_histogram": config.paths.timing_histogram,
+        "service": service.summary(),
     }
     if recorder is not None:
         exo_deg = config.ecu.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg

@@ -43,6 +43,7 @@ CLOCK_MONOTONIC = 1
 TFD_CLOEXEC = os.O_CLOEXEC
 TFD_TIMER_ABSTIME = 1
 TIMERFD_READ_BYTES = 8      # a timerfd read returns one uint64 expiration count
+NO_HEARTBEAT_NS = 2**63 - 1  # a heartbeat due time the monotonic clock never reaches
 
 WaitStrategy = Literal["sleep", "timerfd", "spin"]
 
@@ -231,11 +232,14 @@ class Scheduler:
         self._clock_ns = clock_ns
 
     def run(self, body: Callable[[], None], stop: StopFlag, end_ns: int | None = None,
-            first_deadline_ns: int | None = None) -> int:
+            first_deadline_ns: int | None = None, heartbeat: Callable[[int], int] | None = None) -> int:
         """Run ``body`` once per period until ``stop`` is requested or the next deadline
-        would be after ``end_ns``; returns the number of cycles run."""
+        would be after ``end_ns``; returns the number of cycles run. ``heartbeat(done_ns)``
+        (the supervisor's watchdog, daemon/service.py) is called after a completed cycle once
+        the time it last returned has come, first after the first cycle; it returns the next."""
         period, clock, timing, wait = self.period_ns, self._clock_ns, self._timing, self._waiter.wait_until
         deadline = clock() + period if first_deadline_ns is None else first_deadline_ns
+        beat_due = NO_HEARTBEAT_NS if heartbeat is None else 0
         cycles = 0
         while not stop.requested and (end_ns is None or deadline <= end_ns):
             wait(deadline)
@@ -249,4 +253,6 @@ class Scheduler:
                 timing.record_overrun(skipped)
             timing.end_cycle()
             cycles += 1
+            if done >= beat_due:
+                beat_due = heartbeat(done)
         return cycles
