@@ -25,7 +25,8 @@ loop; then a final SAFE zero-speed command and a status frame are sent, and the 
 timing histograms and a run summary are written atomically.
 
 With ``record_path`` the daemon records what it consumed (openpilot's process replay): a
-python-can writer chosen by the suffix (candump ``.log``, ``.asc``, ``.blf``) gets, per
+python-can writer chosen by the suffix (candump ``.log``, ``.asc``, ``.blf``; ``.mf4`` is
+converted at exit from the text the loop wrote, ``dbc.logs``) gets, per
 cycle, every frame drained (oldest first, received: ``is_rx``) and then every frame the
 cycle produced (``is_rx`` False, stamped with the cycle's ``now_s``), the shutdown frames
 last; ``<log>.meta.json`` (``dbc.logs``) says so with ``consumption_order``. Lockstep replay of such a log
@@ -227,9 +228,9 @@ def _open_service(config: DaemonConfig, bus_config: BusConfig) -> DaemonService:
         raise DaemonError(f"service supervisor: {exc}") from None
 
 
-def _open_recorder(path: str | Path) -> FrameRecorder:
+def _open_recorder(path: str | Path, dbc_path: str | Path) -> FrameRecorder:
     try:
-        return FrameRecorder(check_record_path(path))
+        return FrameRecorder(check_record_path(path), dbc_path)
     except LogFormatError as exc:
         raise DaemonError(f"--record {exc}") from None
 
@@ -282,7 +283,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     core = EcuCore(config.ecu, codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
     service = _open_service(config, bus_config)
-    recorder = _open_recorder(record_path) if record_path is not None else None
+    recorder = _open_recorder(record_path, dbc_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop
     signals.enter_context(stop_on_signals(stop))

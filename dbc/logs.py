@@ -1,14 +1,17 @@
 """Recorded bus traffic: the log formats, the run metadata beside a log, and the writers.
 
 One job: the on-disk side of the wire. A log is a python-can writer's file picked by its
-suffix (``LOG_SUFFIXES``: candump ``.log``, Vector ``.asc``, ``.blf``); ``<log>.meta.json``
+suffix (``LOG_SUFFIXES``: candump ``.log``, Vector ``.asc``, ``.blf``, ASAM MDF 4 ``.mf4`` with
+the DBC embedded, ``dbc.mf4``); ``open_writer`` opens the writer of a path; ``<log>.meta.json``
 beside it says where the frames came from (``RecordMeta``: the sha256 of the daemon, bus and
 simulator configs and of the DBC, the controller artifact, scenario, rate, exogenous angle,
 bus, tool version, and what lockstep replay needs: does the daemon read its own frames back,
 the drain-to-send latency, whether the log is in the daemon's consumption order). Logs and
 metadata are written atomically: on any error nothing is left at the target path.
 ``FrameRecorder`` is the daemon-side writer: per cycle the frames drained, then the frames
-produced (stamped with the cycle's instant), so lockstep replay needs no guessing.
+produced (stamped with the cycle's instant), so lockstep replay needs no guessing. An ``.mf4``
+is never written in the daemon's loop (asammdf appends in batches that take milliseconds): the
+loop writes candump text beside it and ``close`` converts it.
 """
 
 from __future__ import annotations
@@ -26,7 +29,10 @@ import can
 from common.atomic import atomic_path, write_text
 from common.config import file_sha256
 
-LOG_SUFFIXES = (".log", ".asc", ".blf")   # python-can writers/readers picked by suffix
+LOG_SUFFIXES = (".log", ".asc", ".blf", ".mf4")   # python-can writers/readers picked by suffix
+MF4_SUFFIX = ".mf4"
+LOOP_LOG_SUFFIX = ".partial.log"   # what a daemon recording into .mf4 writes in its loop, converted at close
+DEFAULT_DBC = Path(__file__).resolve().parent / "savgs.dbc"   # embedded in an .mf4 unless told otherwise
 META_SCHEMA = "savgs-record/1"
 META_SUFFIX = ".meta.json"
 OWN_FRAMES_ECHOED = ("udp_multicast",)   # interfaces that deliver a sender's own frames back to it
@@ -68,11 +74,22 @@ def atomic_log(target: str | Path) -> Iterator[Path]:
         yield tmp
 
 
-def write_log(target: str | Path, messages: Iterable[can.Message]) -> int:
-    """Write ``messages`` to ``target`` (format by suffix) atomically; returns the frame count."""
+def open_writer(path: str | Path, dbc: str | Path | None = None) -> can.Listener:
+    """The python-can writer of ``path`` by its suffix (``can.Logger``); an ``.mf4`` gets ``dbc``
+    (default: the shipped DBC) embedded and is written by ``dbc.mf4.Mf4LogWriter``."""
+    if check_log_suffix(path) == MF4_SUFFIX:
+        from dbc.mf4 import Mf4LogWriter  # asammdf (and pandas) only when an MF4 is written
+
+        return Mf4LogWriter(str(path), database=str(dbc or DEFAULT_DBC))
+    return can.Logger(str(path))
+
+
+def write_log(target: str | Path, messages: Iterable[can.Message], dbc: str | Path | None = None) -> int:
+    """Write ``messages`` to ``target`` (format by suffix; ``dbc`` embedded in an .mf4) atomically;
+    returns the frame count."""
     n = 0
     with atomic_log(target) as tmp:
-        logger = can.Logger(str(tmp))
+        logger = open_writer(tmp, dbc)
         try:
             for msg in messages:
                 logger.on_message_received(msg)
@@ -145,14 +162,17 @@ def read_meta(log_path: str | Path) -> dict[str, Any] | None:
 
 
 class FrameRecorder:
-    """A log in consumption order: per cycle ``drained(frames)`` then ``produced(frames)``."""
+    """A log in consumption order: per cycle ``drained(frames)`` then ``produced(frames)``; an
+    ``.mf4`` (``dbc`` embedded) is converted at ``close`` from the text log the loop wrote."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, dbc: str | Path | None = None) -> None:
         self.path = Path(path)
-        check_log_suffix(self.path)
+        self.dbc = dbc
+        mf4 = check_log_suffix(self.path) == MF4_SUFFIX
+        self.loop_path = self.path.with_name(self.path.name + LOOP_LOG_SUFFIX) if mf4 else self.path
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.writer = can.Logger(str(self.path))
+            self.writer = can.Logger(str(self.loop_path))
         except (OSError, ValueError) as exc:
             raise LogFormatError(f"{self.path}: cannot open the log ({exc})") from None
         self.frames_in = self.frames_out = 0
@@ -172,3 +192,10 @@ class FrameRecorder:
 
     def close(self) -> None:
         self.writer.stop()
+        if self.loop_path != self.path:
+            reader = can.LogReader(str(self.loop_path))
+            try:
+                write_log(self.path, reader, self.dbc)
+            finally:
+                reader.stop()
+            self.loop_path.unlink()

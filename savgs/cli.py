@@ -51,8 +51,11 @@ COMMANDS = (
     Command("sweep", "savgs.commands.sweep", "Fig. 24: sweep of the constant exogenous SL command"),
     Command("daemon", "savgs.commands.daemon", "run the SAVGS ECU daemon on the CAN bus"),
     Command("bench", "savgs.commands.bench", "benchmarks (timing)"),
-    Command("record", "savgs.commands.record", "record a bus, a HIL or a SIL run to .log/.asc/.blf with metadata"),
+    Command("record", "savgs.commands.record",
+            "record a bus, a HIL or a SIL run to .log/.asc/.blf/.mf4 with metadata"),
     Command("replay", "savgs.commands.replay", "replay a recorded log through the daemon and compare its commands"),
+    Command("export-mf4", "savgs.commands.export_mf4",
+            "a daemon-side (or SIL) log as ASAM MDF 4: raw frames, DBC, internal signals with units"),
 )
 
 

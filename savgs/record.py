@@ -1,7 +1,8 @@
 """Recording bus traffic with the run's metadata beside it (DESIGN.md §5, §8).
 
-One job: write a log of CAN frames through python-can's writers — ``can.Logger`` picks candump
-``.log``, Vector ``.asc`` or ``.blf`` by the suffix — from a live bus (any interface of
+One job: write a log of CAN frames through python-can's writers — ``dbc.logs.open_writer`` picks
+candump ``.log``, Vector ``.asc``, ``.blf`` or ASAM MDF 4 ``.mf4`` (the DBC embedded) by the
+suffix — from a live bus (any interface of
 config/bus.yaml), from a HIL run (savgs/hil.py records the isolated or vcan0 bus as it goes)
 or from a SIL run (every frame put on the virtual bus), with ``<log>.meta.json`` beside it
 (the schema: ``dbc.logs``). Both files are written atomically: on any error nothing
@@ -19,7 +20,7 @@ from typing import Any
 import can
 
 from common.atomic import write_bytes, write_text
-from dbc.logs import atomic_log, read_meta, write_log, write_meta
+from dbc.logs import atomic_log, open_writer, read_meta, write_log, write_meta
 from savgs.replay import HIL_CYCLE_LATENCY_S
 
 DAEMON_LOG_SUFFIX = ".daemon.log"   # the daemon-side log a HIL recording keeps beside OUT
@@ -52,7 +53,7 @@ def record_bus(bus: can.BusABC, target: str | Path, *, duration_s: float | None 
     once the listener is attached (from then on no frame is missed)."""
     t_end = None if duration_s is None else time.monotonic() + duration_s
     with atomic_log(target) as tmp:
-        listener = _Counting(can.Logger(str(tmp)))
+        listener = _Counting(open_writer(tmp))
         notifier = can.Notifier(bus, [listener], timeout=POLL_S)
         if on_ready is not None:
             on_ready()

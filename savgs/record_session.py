@@ -23,7 +23,7 @@ import can
 from daemon.main import load_daemon_config
 from dbc.bus import BusSetupError, bus_kwargs, load_bus_config, open_bus
 from dbc.codec import load_codec
-from dbc.logs import RunFiles, atomic_log, build_meta
+from dbc.logs import RunFiles, atomic_log, build_meta, open_writer
 from savgs.controller_source import obtain_controller
 from savgs.errors import UserError
 from savgs.hil import HilError, run_hil
@@ -64,7 +64,7 @@ def record_sil(req: RunRequest, out: Path) -> dict[str, Any]:
     controller = load_controller(req, setup.corner)
     inputs = setup.inputs
     with atomic_log(out) as tmp:
-        logger = can.Logger(str(tmp))
+        logger = open_writer(tmp, DEFAULT_DBC)
         try:
             sil = run_sil_pair(req, setup, controller, listener=logger)
         finally:

@@ -1,7 +1,8 @@
 """``savgs record OUT``: record a bus, a HIL run or a SIL run to a log with its metadata (DESIGN.md §5).
 
 One job: parse the command line, make the recording (``savgs.record_session``) and report it.
-``OUT``'s suffix picks the format (``.log`` candump, ``.asc``, ``.blf``); ``OUT.meta.json`` is
+``OUT``'s suffix picks the format (``.log`` candump, ``.asc``, ``.blf``, ``.mf4`` ASAM MDF 4 with
+the DBC embedded); ``OUT.meta.json`` is
 written beside it. Sources: the bus of ``--bus-config`` (default), ``--hil`` (daemon and
 simulator as two processes, savgs/hil.py; ``--bus isolated|vcan0|auto``; the daemon's own
 consumption-order log is kept beside ``OUT`` as ``<stem>.daemon.log``, ``daemon_log`` in the
@@ -27,10 +28,10 @@ from sim_bridge.scenarios import SCENARIO_NAMES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("record", help="record a bus, a HIL or a SIL run to .log/.asc/.blf with metadata",
-                       description="record a bus, a HIL run or a SIL run to a log (.log, .asc, .blf) "
+    p = sub.add_parser("record", help="record a bus, a HIL or a SIL run to .log/.asc/.blf/.mf4 with metadata",
+                       description="record a bus, a HIL run or a SIL run to a log (.log, .asc, .blf, .mf4) "
                        "with its metadata beside it")
-    p.add_argument("out", metavar="OUT", help="log file: .log (candump), .asc or .blf")
+    p.add_argument("out", metavar="OUT", help="log file: .log (candump), .asc, .blf or .mf4 (ASAM MDF 4)")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--hil", action="store_true", help="record a HIL run (daemon + simulator processes)")
     src.add_argument("--sil", action="store_true", help="record a SIL run (virtual bus, virtual clock)")

@@ -37,7 +37,7 @@ REPORT_NAME = "replay.json"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="replay a recorded log through the daemon and compare its commands",
                        description=__doc__.splitlines()[0])
-    p.add_argument("log", metavar="LOG", help="recorded log (.log candump, .asc, .blf)")
+    p.add_argument("log", metavar="LOG", help="recorded log (.log candump, .asc, .blf, .mf4)")
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime", "play"),
                    help="lockstep (default): through the ECU core on the log's clock, exit 1 on any mismatch; "
                    "realtime: the daemon on a real bus fed with the log, then checked in lockstep; "

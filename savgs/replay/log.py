@@ -1,4 +1,4 @@
-"""A recorded CAN log as the replay sees it (candump ``.log``, Vector ``.asc``, ``.blf``).
+"""A recorded CAN log as the replay sees it (candump ``.log``, Vector ``.asc``, ``.blf``, ASAM MDF 4 ``.mf4``).
 
 One job: read a log through python-can's ``LogReader``, refuse a truncated, corrupt or foreign
 one with one line naming the file and the line (``.log``) or frame (``.asc``, ``.blf``), name
@@ -164,7 +164,7 @@ def _check_complete(p: Path, suffix: str, messages: list[can.Message], reader: A
             tail = p.read_bytes()[-256:].decode(errors="replace")
             if ASC_END_MARK not in tail:
                 raise ReplayError(f"{p}: after frame {len(messages)}: truncated ASC log (no '{ASC_END_MARK}')")
-    else:
+    elif suffix == ".blf":
         size = p.stat().st_size
         declared = getattr(reader, "file_size", size)
         if declared != size:

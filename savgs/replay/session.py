@@ -151,8 +151,11 @@ def recorded_law(meta: dict | None, req: ReplayRequest) -> Callable[[], ControlL
     return lambda: FirmwareController(art, design, params)
 
 
-def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], LockstepResult]:
-    """Lockstep replay of ``req.log``: the report object and the result."""
+def replay_lockstep(req: ReplayRequest, codec: Codec, law_wrapper: Callable[[ControlLaw], ControlLaw] | None = None
+                    ) -> tuple[dict[str, Any], LockstepResult]:
+    """Lockstep replay of ``req.log``: the report object and the result. ``law_wrapper`` wraps the
+    law the compared replay runs (e.g. to observe its steps, ``savgs.mf4_export``)."""
+    wrap = law_wrapper or (lambda law: law)
     cfg = load_daemon_config(req.daemon_config)
     log_path = Path(req.log)
     log = read_log(log_path, codec)
@@ -174,7 +177,7 @@ def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
         extra["controller"] = str(req.controller)
         extra["schedule"] = ("from the log's consumption order" if consumption else
                              "from the recorded controller's replay" if schedule else "default rule only")
-        result = lockstep(log, codec, setup, make_law, schedule, **order)
+        result = lockstep(log, codec, setup, lambda: wrap(make_law()), schedule, **order)
         before, after = recorded_metrics(log, codec), replay_metrics(result)
         extra["change"] = {
             "recorded": before, "replayed": after,
@@ -193,7 +196,7 @@ def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
         first = [make_law_default]
 
         def make_law() -> ControlLaw:
-            return first.pop() if first else daemon_law(cfg, str(req.daemon_config))
+            return wrap(first.pop() if first else daemon_law(cfg, str(req.daemon_config)))
 
         result = lockstep(log, codec, setup, make_law, **order)
         ctl = (meta or {}).get("controller") or {}
