@@ -19,12 +19,17 @@ exactly as it went in:
 ``add_channels`` appends decoded measurement channels (``Channel``: name, unit, comment, absolute
 timestamps [s], samples, optional value names) as one more channel group on the same time origin;
 python-can's reader skips such groups (they are no bus events), asammdf shows them by name and unit.
+``failed_open_quiet`` keeps asammdf's clean-up of a file it could not open (a truncated one) from
+printing a traceback after the reader's one-line error.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
-from collections.abc import Mapping, Sequence
+import sys
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -38,6 +43,25 @@ from can.util import channel2int, len2dlc
 
 BATCH_FRAMES = 10_000        # data frames per asammdf append (~3 MB of records held at most)
 DATA_BYTES = STD_DTYPE["CAN_DataFrame.DataBytes"].shape[0]   # python-can's record holds 64 data bytes
+
+
+@contextlib.contextmanager
+def failed_open_quiet() -> Iterator[None]:
+    """Inside: asammdf's ``MDF4.__del__`` of an object whose open failed (it raises AttributeError: no
+    ``_file``) is collected without a traceback; any other unraisable error is reported as usual."""
+    previous = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        if not (isinstance(unraisable.exc_value, AttributeError)
+                and getattr(unraisable.object, "__qualname__", "") == "MDF4.__del__"):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        gc.collect()          # the failed object sits in a reference cycle with its traceback
+        sys.unraisablehook = previous
 
 
 @dataclass(frozen=True)

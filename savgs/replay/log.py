@@ -107,7 +107,7 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
     messages: list[can.Message] = []
     reader = None
     try:
-        reader = can.LogReader(str(p))
+        reader = _open_reader(p, suffix)
         with gc_paused():
             messages.extend(reader)
     except Exception as exc:  # python-can raises ValueError, IndexError, struct/zlib errors on bad input
@@ -134,6 +134,19 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
         raise ReplayError(f"{p}: no sensor frames ({', '.join(SENSOR_FRAMES)}) in its {len(messages)} frames "
                           f"({kind}s {positions[0]}-{positions[-1]}): nothing to replay")
     return RecordedLog(p, tuple(messages), positions, kind, names, tuple(accumulate(timestamps, max)))
+
+
+def _open_reader(p: Path, suffix: str) -> Any:
+    if suffix != dbc_logs.MF4_SUFFIX:
+        return can.LogReader(str(p))
+    from dbc.mf4 import failed_open_quiet  # asammdf only for an .mf4
+
+    with failed_open_quiet():
+        try:
+            return can.LogReader(str(p))
+        except Exception as exc:   # kept as text: the traceback would keep asammdf's half-open file alive
+            failure = f"{exc}" if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+    raise ValueError(failure)
 
 
 def _frame_names(messages: Sequence[can.Message], codec: Codec) -> tuple[str | None, ...]:
