@@ -12,6 +12,7 @@ is left at the target paths.
 from __future__ import annotations
 
 import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -20,7 +21,7 @@ from typing import Any
 import can
 
 from common.atomic import write_bytes, write_text
-from dbc.logs import atomic_log, open_writer, read_meta, write_log, write_meta
+from dbc.logs import MF4_SUFFIX, atomic_log, open_writer, read_meta, write_log, write_meta
 from savgs.replay import HIL_CYCLE_LATENCY_S
 
 DAEMON_LOG_SUFFIX = ".daemon.log"   # the daemon-side log a HIL recording keeps beside OUT
@@ -50,7 +51,16 @@ def record_bus(bus: can.BusABC, target: str | Path, *, duration_s: float | None 
                on_ready: Callable[[], None] | None = None) -> int:
     """Record ``bus`` into ``target`` until ``duration_s``, ``max_frames`` or ``stop()``; returns the
     frame count. The log appears only when the recording ends without error. ``on_ready`` is called
-    once the listener is attached (from then on no frame is missed)."""
+    once the listener is attached (from then on no frame is missed). An ``.mf4`` is recorded as
+    candump text and converted at the end: its batch appends (~0.1 s per 10 000 frames) in the
+    receiving thread would let a live bus overrun the socket's queue."""
+    if Path(target).suffix.lower() == MF4_SUFFIX:
+        with tempfile.TemporaryDirectory(prefix=".savgs-record-", dir=Path(target).parent) as work:
+            text = Path(work) / (Path(target).stem + ".log")
+            frames = record_bus(bus, text, duration_s=duration_s, max_frames=max_frames, stop=stop,
+                                on_ready=on_ready)
+            convert_log(text, target)
+        return frames
     t_end = None if duration_s is None else time.monotonic() + duration_s
     with atomic_log(target) as tmp:
         listener = _Counting(open_writer(tmp))

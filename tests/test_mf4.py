@@ -12,6 +12,9 @@ import hashlib
 import json
 import math
 import shutil
+import subprocess
+import sys
+import threading
 
 import can
 import numpy as np
@@ -22,9 +25,10 @@ from dbc.codec import DEFAULT_DBC_PATH, load_codec
 from dbc.logs import FrameRecorder, LogFormatError, check_log_suffix, meta_path, read_meta, write_meta
 from dbc.mf4 import Mf4LogWriter
 from savgs.cli import main
-from savgs.record import convert_log
+from savgs.record import convert_log, record_bus
 from savgs.replay import CMD_FRAME, ReplayError, read_log
 from tests.conftest import CONFIG, REPO
+from tests.daemon_process import daemon_process_files
 
 DATA = REPO / "tests" / "data"
 REFERENCE = DATA / "bump_sil.log"
@@ -264,3 +268,44 @@ def test_hil_record_mf4_and_export_the_daemon_side_log(tmp_path, artifact_path, 
     assert rc == 0 and again["mismatches"] == 0 and again["consumption_order"] is True
     print(f"HIL export: {export['frames']} frames, {export['cycles']} cycles, {export['controller_steps']} steps, "
           f"replay of the .mf4: {again['commands_compared']} commands, {again['mismatches']} mismatches")
+
+
+def test_live_bus_recorded_to_mf4(tmp_path):
+    """A live bus (python-can virtual, another node sending) into .mf4: every frame, recorded as text and
+    converted at the end, so the receiving thread never waits on asammdf."""
+    channel = f"savgs-mf4-{tmp_path.name}"
+    rx, tx = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    sent = [can.Message(arbitration_id=0x100 + k % 4, data=bytes([k % 256, 1, 2, 3]), is_extended_id=False)
+            for k in range(600)]
+    out = tmp_path / "live.mf4"
+    ready = threading.Event()
+    sender = threading.Thread(target=lambda: (ready.wait(30), [tx.send(m) for m in sent]), daemon=True)
+    sender.start()
+    try:
+        n = record_bus(rx, out, max_frames=len(sent), duration_s=60.0, on_ready=ready.set)
+    finally:
+        sender.join(30)
+        rx.shutdown()
+        tx.shutdown()
+    back = _frames(out)
+    assert n == len(sent) == len(back)
+    assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(m.arbitration_id, bytes(m.data)) for m in sent]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".savgs-record-")]   # no temporary left
+
+
+def test_daemon_process_records_mf4(tmp_path, artifact_path):
+    """``savgs daemon --record run.mf4`` (the real process, virtual bus, no sensors: INIT): the MF4 holds
+    every frame the daemon says it produced, with metadata, and no loop-side text log is left."""
+    daemon_yaml, bus_yaml = daemon_process_files(tmp_path, artifact_path)
+    out = tmp_path / "run.mf4"
+    done = subprocess.run([sys.executable, "-m", "savgs", "daemon", "--daemon-config", str(daemon_yaml),
+                           "--bus-config", str(bus_yaml), "--duration", "0.5", "--record", str(out), "--json"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    frames = _frames(out)
+    assert len(frames) == summary["record"]["frames_produced"] + summary["record"]["frames_drained"] > 0
+    assert read_meta(out)["consumption_order"] is True and read_meta(out)["format"] == "mf4"
+    assert not (tmp_path / "run.mf4.partial.log").exists()
+    codec = load_codec()
+    assert {codec.decode(m).name for m in frames} == {CMD_FRAME, "SAVGS_STATUS"}

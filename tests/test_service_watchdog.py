@@ -30,7 +30,8 @@ from common.signals import StopFlag
 from daemon.scheduler import Scheduler, SleepWaiter
 from daemon.service import DaemonService, ServiceConfig
 from daemon.timing import CycleTiming, TimingConfig
-from tests.conftest import CONFIG, REPO
+from tests.conftest import REPO
+from tests.daemon_process import daemon_process_files
 
 UCRED = struct.Struct("3i")          # struct ucred: pid, uid, gid
 WATCHDOG_USEC = 400_000              # pings due every 0.25 x 0.4 s = 0.1 s
@@ -76,26 +77,10 @@ def _stopped(pid: int) -> bool:
     return state in ("T", "t")
 
 
-def _daemon_files(tmp_path: Path, artifact_path: Path) -> tuple[Path, Path]:
-    data = yaml.safe_load((CONFIG / "daemon.yaml").read_text())
-    data["network"] = str(CONFIG / "network.yaml")
-    data["control_law"]["args"] = {"artifact": str(artifact_path), "vehicle": str(CONFIG / "vehicle.yaml"),
-                                   "controller_config": str(CONFIG / "controller.yaml")}
-    data["realtime"].update(sched_fifo_priority=0, cpu_affinity=[], mlockall=False)  # a test, not the ECU box
-    data["paths"] = {"timing_histogram": str(tmp_path / "timing.json"), "summary": str(tmp_path / "summary.json")}
-    daemon_yaml = tmp_path / "daemon.yaml"
-    daemon_yaml.write_text(yaml.safe_dump(data, sort_keys=False))
-    bus = yaml.safe_load((CONFIG / "bus.yaml").read_text())
-    bus["interface"] = "virtual"
-    bus_yaml = tmp_path / "bus.yaml"
-    bus_yaml.write_text(yaml.safe_dump(bus, sort_keys=False))
-    return daemon_yaml, bus_yaml
-
-
 def test_daemon_watchdog_follows_the_loop(tmp_path, artifact_path):
     notify_path = tmp_path / "notify.sock"
     sock = _supervisor_socket(notify_path)
-    daemon_yaml, bus_yaml = _daemon_files(tmp_path, artifact_path)
+    daemon_yaml, bus_yaml = daemon_process_files(tmp_path, artifact_path)
     env = {**os.environ, "NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": str(WATCHDOG_USEC)}
     env.pop("WATCHDOG_PID", None)
     cmd = [sys.executable, "-m", "savgs", "daemon", "--daemon-config", str(daemon_yaml), "--bus-config",
