@@ -132,6 +132,7 @@ def test_without_a_supervisor_the_loop_gets_no_heartbeat():
 def test_scheduler_beats_after_completed_cycles_only(tmp_path):
     """The heartbeat runs in the loop, after a cycle, when due: first after cycle 1, then at the times it names."""
     period_ns = 1_000_000
+    CYCLES = 40
     timing = CycleTiming(TimingConfig(histogram_max_us=1000, bin_us=1, miss_threshold_us=500.0,
                                       status_window_cycles=10, status_bin_us=10, status_max_us=2550),
                          ("A",))
@@ -145,21 +146,22 @@ def test_scheduler_beats_after_completed_cycles_only(tmp_path):
             stall.append(time.monotonic_ns())
             time.sleep(20 * period_ns / 1e9)
             stall.append(time.monotonic_ns())
+        if len(cycles) == CYCLES:
+            stop.request("enough cycles")
 
     def beat(now_ns: int) -> int:
         beats.append((len(cycles), now_ns))
         return now_ns + 5 * period_ns
 
     stop = StopFlag()
-    waiter = SleepWaiter()
-    start = time.monotonic_ns()
-    n = Scheduler(period_ns, waiter, timing).run(body, stop, start + 60 * period_ns, heartbeat=beat)
-    assert n == len(cycles) > 12
+    n = Scheduler(period_ns, SleepWaiter(), timing).run(body, stop, heartbeat=beat)
+    assert n == len(cycles) == CYCLES
     assert not any(stall[0] < t < stall[1] for _, t in beats)
     assert beats[0][0] == 1                       # READY/first ping after the first completed cycle
+    assert any(k > 12 for k, _ in beats)          # and on after the stalled cycle
     gaps = [b[1] - a[1] for a, b in itertools.pairwise(beats)]
     assert gaps and all(g >= 5 * period_ns for g in gaps)   # never before the time it asked for
-    assert len(beats) <= n // 5 + 1
+    assert all(a[0] < b[0] for a, b in itertools.pairwise(beats))   # at most one beat per completed cycle
 
 
 def test_notify_never_blocks_on_a_full_supervisor_queue(tmp_path):
