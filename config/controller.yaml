@@ -25,14 +25,18 @@ hinf:
   in_loop_zero_hz: 1.0               # M = (s/(2π·1)+1)/s, eq. 21
   actuator_bandwidth_hz: 17.8        # P_IL = 1/(s/(2π·17.8)+1), eq. 17 (small-amplitude fit, Fig. 12)
   regularisation:                    # not in the paper: makes D21 full row rank and z_lin reachable from w
-    # 1/3: the noise inputs are the §4.1 sensor σ (spec/3), the measurement errors §3.1 says the
-    # paper's first syntheses carried; the actuator input the same fraction of its maximum speed.
-    # gamma hardly moves (3.64 at 0.01, 3.78 here) but the slowest closed-loop poles scale with the
-    # fraction (-0.0054 rad/s at 0.01, -0.18 here): at 0.01 the controller integrates the
-    # accelerometers down to 1e-3 rad/s and the SL stays ~5 deg off its command after the bump;
-    # here it is back within 1 deg in 1.5 s. Cost (savgs readings): Table 1 bump 0.460 -> 0.503,
-    # load transfer 0.553 -> 0.586 (peak limits), roads A-C within 0.011.
+    # Sensor-noise inputs at the §4.1 σ (spec/3), the measurement errors §3.1 says the paper's
+    # first syntheses carried. Their size sets the slowest closed-loop poles (-0.0054 rad/s at 1 %
+    # of spec, -0.18 here): at 1 % the controller integrates the accelerometers down to 1e-3 rad/s
+    # and the SL stays ~5 deg off its command after the bump. gamma hardly moves (3.64 -> 3.71).
     fraction: 0.3333333333333333
+    # Actuator input disturbance: 0.2 of the maximum equivalent speed, Fig. 12's largest amplitude
+    # A_3 = 0.2, up to which the paper shows the real inner loop departing from eq. 17 (the mismatch
+    # this input stands for). Measured (savgs readings, rear; 1 % / 6 % (A_2) / 20 % / 33 %): SL back
+    # within 1 deg after the bump in 7.2 / 3.6 / 1.6 / 1.5 s; Table 1 bump 0.467 / 0.474 / 0.489 /
+    # 0.503; Table 2 z̈_s RMS road B 0.854 / 0.855 / 0.858 / 0.861, road C 0.849 / 0.859 / 0.857 /
+    # 0.859 (1 % on both inputs, the former default: B 0.850, C 0.852, the SL never back).
+    actuator_fraction: 0.2
     zs_acc_spec_m_s2: 0.15           # §4.1 sprung accelerometer spec (3 sigma)
     zu_acc_spec_m_s2: 0.30           # §4.1 unsprung accelerometer spec (3 sigma)
     lvdt_spec_m: 0.001               # §4.1 displacement spec (3 sigma); Δl̇_s is its derivative ...

@@ -124,6 +124,9 @@ class Regularisation:
     lvdt_spec_m: float = bounded(gt=0.0, unit="m")
     lvdt_derivative_bandwidth_hz: float = bounded(gt=0.0, unit="Hz")
     max_equivalent_speed_m_s: float = bounded(gt=0.0, unit="m/s")
+    # Size of the actuator input disturbance as a fraction of max_equivalent_speed_m_s;
+    # None: the same fraction as the sensor-noise inputs.
+    actuator_fraction: float | None = bounded(gt=0.0, le=1.0, default=None)
 
 
 @dataclass(frozen=True)
@@ -350,11 +353,13 @@ def _corner_signals(b: _Builder, corner: LinearCornerParams, road: FloatArray, f
 
 
 def regularisation_sizes(reg: Regularisation) -> dict[str, float]:
-    """Std-dev-like sizes of the four regularising inputs: fraction × §4.1 spec (or max speed)."""
+    """Std-dev-like sizes of the four regularising inputs: fraction × §4.1 spec for the sensor
+    noises, actuator_fraction (default: fraction) × the maximum equivalent speed for the actuator."""
     lvdt_rate_m_s = reg.lvdt_spec_m * TWO_PI * reg.lvdt_derivative_bandwidth_hz
+    actuator = reg.fraction if reg.actuator_fraction is None else reg.actuator_fraction
     return {"n_dls_dot": reg.fraction * lvdt_rate_m_s, "n_zu_ddot": reg.fraction * reg.zu_acc_spec_m_s2,
             "n_zs_ddot": reg.fraction * reg.zs_acc_spec_m_s2,
-            "d_actuator": reg.fraction * reg.max_equivalent_speed_m_s}
+            "d_actuator": actuator * reg.max_equivalent_speed_m_s}
 
 
 def generalised_plant(corner: LinearCornerParams, cfg: HinfConfig) -> GeneralisedPlant:

@@ -83,9 +83,15 @@ def _reading(**changes: object) -> Callable[[HinfConfig], HinfConfig]:
     return lambda cfg: dataclasses.replace(cfg, reading=dataclasses.replace(cfg.reading, **changes))
 
 
-def _regularisation(fraction: float) -> Callable[[HinfConfig], HinfConfig]:
-    return lambda cfg: dataclasses.replace(cfg, regularisation=dataclasses.replace(cfg.regularisation,
-                                                                                  fraction=fraction))
+def _regularisation(fraction: float | None, actuator_fraction: float | None) -> Callable[[HinfConfig], HinfConfig]:
+    """Noise inputs at ``fraction`` of the §4.1 specs and the actuator disturbance at
+    ``actuator_fraction`` of the maximum equivalent speed (None: keep the shipped value)."""
+    def apply(cfg: HinfConfig) -> HinfConfig:
+        reg = cfg.regularisation
+        return dataclasses.replace(cfg, regularisation=dataclasses.replace(
+            reg, fraction=reg.fraction if fraction is None else fraction,
+            actuator_fraction=reg.actuator_fraction if actuator_fraction is None else actuator_fraction))
+    return apply
 
 
 def _same(cfg: HinfConfig) -> HinfConfig:
@@ -107,11 +113,17 @@ def variants(shipped: HinfConfig) -> tuple[Variant, ...]:
                 _reading(load_force_entry="between_masses")),
         Variant("wz1_" + other_tracking, "realisation of M and W_z1", f"W_z1/M realised as {other_tracking}",
                 lambda cfg: dataclasses.replace(cfg, tracking_weight_realisation=other_tracking)),
-        Variant("reg_0.001", "regularisation", "noise/actuator inputs at 0.1 % of spec", _regularisation(0.001)),
-        Variant("reg_0.01", "regularisation", "noise/actuator inputs at 1 % of spec", _regularisation(0.01)),
-        Variant("reg_0.1", "regularisation", "noise/actuator inputs at 10 % of spec", _regularisation(0.1)),
-        Variant("reg_sigma", "regularisation", "noise inputs at the §4.1 σ = spec/3", _regularisation(1.0 / 3.0)),
-        Variant("reg_1", "regularisation", "noise/actuator inputs at 100 % of spec", _regularisation(1.0)),
+        Variant("reg_0.001", "regularisation", "noise/actuator inputs at 0.1 % of spec", _regularisation(0.001, 0.001)),
+        Variant("reg_0.01", "regularisation", "noise/actuator inputs at 1 % of spec", _regularisation(0.01, 0.01)),
+        Variant("reg_0.1", "regularisation", "noise/actuator inputs at 10 % of spec", _regularisation(0.1, 0.1)),
+        Variant("reg_sigma", "regularisation", "noise/actuator inputs at the §4.1 σ = spec/3",
+                _regularisation(1.0 / 3.0, 1.0 / 3.0)),
+        Variant("reg_1", "regularisation", "noise/actuator inputs at 100 % of spec", _regularisation(1.0, 1.0)),
+        Variant("act_0.01", "regularisation", "actuator input at 1 % of max speed (Fig. 12 A_1)",
+                _regularisation(None, 0.01)),
+        Variant("act_0.06", "regularisation", "actuator input at 6 % of max speed (Fig. 12 A_2)",
+                _regularisation(None, 0.06)),
+        Variant("noise_0.01", "regularisation", "noise inputs at 1 % of spec", _regularisation(0.01, None)),
         Variant("tyre_damping_0", "tyre damping", "synthesis model without tyre damping (c_f = 0)",
                 _reading(tyre_damping_n_s_m=0.0)),
     )

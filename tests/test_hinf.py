@@ -23,7 +23,19 @@ CHECK_OMEGA_RAD_S = 2 * math.pi * np.array([0.05, 0.5, 1.5, 5.0, 12.0, 60.0, 300
 
 
 def _with_fraction(cfg: hinf.HinfConfig, fraction: float) -> hinf.HinfConfig:
-    return dataclasses.replace(cfg, regularisation=dataclasses.replace(cfg.regularisation, fraction=fraction))
+    """Every regularising input (sensor noises and actuator disturbance) at ``fraction``."""
+    return dataclasses.replace(cfg, regularisation=dataclasses.replace(cfg.regularisation, fraction=fraction,
+                                                                       actuator_fraction=fraction))
+
+
+def test_actuator_disturbance_has_its_own_size(cfg: hinf.HinfConfig) -> None:
+    reg = cfg.regularisation
+    shared = hinf.regularisation_sizes(dataclasses.replace(reg, actuator_fraction=None))
+    split = hinf.regularisation_sizes(dataclasses.replace(reg, actuator_fraction=0.05))
+    assert shared["d_actuator"] == pytest.approx(reg.fraction * reg.max_equivalent_speed_m_s)
+    assert split["d_actuator"] == pytest.approx(0.05 * reg.max_equivalent_speed_m_s)
+    assert {k: v for k, v in split.items() if k != "d_actuator"} == {k: v for k, v in shared.items()
+                                                                      if k != "d_actuator"}
 
 
 def test_gamma_is_verified_and_in_the_expected_band(design: hinf.HinfDesign, cfg: hinf.HinfConfig) -> None:
