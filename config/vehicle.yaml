@@ -66,10 +66,21 @@ corners:
       wheel_centre_w: [0.78, 0.0]
       sd_lower_e: [0.5569, 0.1122]
       sl_pivot_g: [0.6354, -0.2800]
+    # Front damper (not given: §2.2.1 gives the rear's only). The rear map scaled by 0.615, the
+    # factor that gives the front body mode the rear's damping ratio at every slope of the map
+    # (c R_SD^2 / 2 sqrt(k_eq m_s): 0.371 with the 9940 N s/m fit), the usual rule of equal
+    # front/rear ride damping ratios. The rear map unscaled at the front's larger R_SD (0.60) on the
+    # lighter corner (285 kg) gives 0.603, an over-damped front on which the SAVGS gains far less
+    # than at the rear (front quarter-car bump z̈_s RMS ratio 0.613 against 0.489 with this map, same
+    # weights and regularisation), where §4.3 reports similar front and rear gains (Fig. 25).
     damper:
-      compression_low_n_s_m: 24240.0
+      compression_low_n_s_m: 14912.0
       compression_knee_m_s: 0.02
-      compression_high_n_s_m: 3000.0
-      rebound_low_n_s_m: 24240.0
+      compression_high_n_s_m: 1845.5
+      rebound_low_n_s_m: 14912.0
       rebound_knee_m_s: 0.02
-      rebound_high_n_s_m: 6000.0
+      rebound_high_n_s_m: 3691.0
+    # §2.2.1's best linear fit of this front map (savgs.damper_fit, roads A-C, 60 s: 5369 N s/m; the
+    # same fit of the rear map gives 9855 against the paper's 9940). The fit does not scale with the
+    # map (knees fixed), so the linear front is damped at 0.33 against the rear's 0.37.
+    linear_damping_n_s_m: 5369.0

@@ -69,6 +69,8 @@ class CornerParams:
     hardpoints: Hardpoints
     damper: DamperMap
     sl_range_deg: tuple[float, float] = (20.0, 160.0)
+    # Best linear fit of this corner's damper map at the damper (§2.2.1); None: the vehicle's.
+    linear_damping_n_s_m: float | None = bounded(gt=0, unit="N s/m", default=None)
 
     def __post_init__(self) -> None:
         lo, hi = self.sl_range_deg
@@ -190,7 +192,8 @@ def corner_design(vehicle: VehicleParams, name: str) -> CornerDesign:
                         theta_sl_min0_rad=th_min0, theta_sl_nominal_rad=th_nom,
                         sd_length0_m=geo.sd_state(lk, th_lw0, th_nom)[0], sd_preload_n=preload,
                         r_sd=r_sd, dr_dzh_per_m=dr_dzh, alpha_nominal_m_per_rad=alpha,
-                        linear_damping_n_s_m=vehicle.linear_damping_n_s_m)
+                        linear_damping_n_s_m=(vehicle.linear_damping_n_s_m if corner.linear_damping_n_s_m is None
+                                              else corner.linear_damping_n_s_m))
 
 
 @dataclass(frozen=True)

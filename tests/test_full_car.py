@@ -75,6 +75,23 @@ def test_design_places_the_table_a4_car(car):
     assert car.pitch_inertia_kg_m2 > car.params.body_pitch_inertia_kg_m2 + 4 * 6.0 * 1.1 ** 2
 
 
+def _ride_damping_ratio(design) -> float:
+    """Body-mode damping ratio at the damper map's low-speed slope: c R_SD² / 2 sqrt(k_eq m_s)."""
+    lin = design.linear_params()
+    c_wheel = design.params.damper.compression_low_n_s_m * design.r_sd ** 2
+    return c_wheel / (2.0 * np.sqrt(lin.k_eq_n_m * lin.sprung_mass_kg))
+
+
+def test_front_and_rear_are_damped_alike(car):
+    """The front damper is the rear map scaled to the rear's ride damping ratio (vehicle.yaml):
+    with the rear map unscaled, the front's larger R_SD on its lighter corner damps it 1.6x more."""
+    front, rear = (car.axle_corners(a)[0].design for a in ("front", "rear"))
+    assert _ride_damping_ratio(front) == pytest.approx(_ride_damping_ratio(rear), rel=1e-3)
+    assert front.params.damper.rebound_high_n_s_m / front.params.damper.compression_high_n_s_m == pytest.approx(
+        rear.params.damper.rebound_high_n_s_m / rear.params.damper.compression_high_n_s_m)
+    assert front.linear_damping_n_s_m < rear.linear_damping_n_s_m   # its own §2.2.1 fit, not the rear's
+
+
 def _full_car_copy(tmp_path: Path, edit, vehicle_edit=None) -> Path:
     data = yaml.safe_load((CONFIG / "full_car.yaml").read_text())
     vehicle = CONFIG / "vehicle.yaml"
@@ -293,6 +310,8 @@ def test_savgs_bump_improves_comfort(axle_artifacts):
     rep = res.report()
     assert rep["limits"] == "peak" and rep["limits_respected"]
     assert rep["ratio"]["cm_acc_rms"] < 0.8 and rep["ratio"]["pitch_acc_rms"] < 0.8
+    # §4.3: front and rear gain alike (paper: tyre-force RMS -60.7 / -54.8 %, 0.059 apart)
+    assert abs(rep["ratio"]["tire_force_dyn_rms_front"] - rep["ratio"]["tire_force_dyn_rms_rear"]) < 0.06
     assert rep["energy_residual_rel"] <= 1e-6
     assert rep["savgs"]["cm_height_min_m"] > rep["passive"]["cm_height_min_m"]  # 120 deg lifts the car
     assert 0.0 < rep["savgs"]["power_peak_total_w"] <= 4 * 1500.0 * (1 + 1e-9)
