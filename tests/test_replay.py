@@ -129,8 +129,11 @@ def test_changed_controller_weight_fails_with_a_readable_diff(tmp_path, referenc
     changed = tmp_path / "controller_wz2.yaml"
     changed.write_text(yaml.safe_dump(data, sort_keys=False))
     art = synthesise_artifact(changed, CONFIG / "vehicle.yaml", "rear").artifact
-    meta, log, _ = reference
-    result = lockstep(log, codec, _setup(daemon_cfg, meta), lambda: FirmwareController(art, rear, firmware_params))
+    meta, log, recorded = reference
+    # the CLI's schedule: the recorded controller's drains (a free search would let the changed law
+    # explain a few of its differences away through the log's timing ambiguity)
+    result = lockstep(log, codec, _setup(daemon_cfg, meta), lambda: FirmwareController(art, rear, firmware_params),
+                      recorded.decisions)
     text = diff_text(result)
     print(text.splitlines()[0])
     assert result.mismatches > 0
