@@ -71,8 +71,8 @@ corners:
     # (c R_SD^2 / 2 sqrt(k_eq m_s): 0.371 with the 9940 N s/m fit), the usual rule of equal
     # front/rear ride damping ratios. The rear map unscaled at the front's larger R_SD (0.60) on the
     # lighter corner (285 kg) gives 0.603, an over-damped front on which the SAVGS gains far less
-    # than at the rear (front quarter-car bump z̈_s RMS ratio 0.613 against 0.489 with this map, same
-    # weights and regularisation), where §4.3 reports similar front and rear gains (Fig. 25).
+    # than at the rear (front quarter-car bump z̈_s RMS ratio 0.613 with the rear map, 0.460 with this
+    # one; README, The full car), where §4.3 reports similar front and rear gains (Fig. 25).
     damper:
       compression_low_n_s_m: 14912.0
       compression_knee_m_s: 0.02
