@@ -131,6 +131,25 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
     return obj
 
 
+def replace_checked(obj: T, source: str, path: str, **changes: Any) -> T:
+    """``dataclasses.replace(obj, **changes)`` with the checks ``build`` makes: a changed number must
+    be finite and within its field's bounds, and the class's cross-field checks must pass; else a
+    ``ConfigError`` naming ``source`` and ``path.field`` (``path``: where ``obj`` sits)."""
+    fields = {f.name: f for f in dataclasses.fields(obj) if f.init}  # type: ignore[arg-type]
+    for name, value in changes.items():
+        sub = f"{path}.{name}" if path else name
+        if name not in fields:
+            raise ConfigError(source, sub, f"unknown field (known: {', '.join(sorted(fields))})")
+        if isinstance(value, float | int) and not isinstance(value, bool):
+            if value != value or value in (float("inf"), float("-inf")):
+                raise ConfigError(source, sub, f"must be finite, got {value!r}")
+            _check_bounds(value, fields[name].metadata, source, sub)
+    try:
+        return dataclasses.replace(obj, **changes)  # type: ignore[type-var]
+    except ValueError as exc:  # cross-field checks in __post_init__
+        raise ConfigError(source, path, str(exc)) from None
+
+
 def read_yaml(path: str | Path) -> Any:
     """Parse a YAML file; a missing or malformed file becomes a ConfigError."""
     p = Path(path)

@@ -53,6 +53,7 @@ COMMANDS = (
     Command("bench", "savgs.commands.bench", "benchmarks (timing)"),
     Command("record", "savgs.commands.record", "record a bus, a HIL or a SIL run to .log/.asc/.blf with metadata"),
     Command("replay", "savgs.commands.replay", "replay a recorded log through the daemon and compare its commands"),
+    Command("campaign", "savgs.commands.campaign", "run a campaign file (sweeps, spread, fleet replay) on Dask"),
 )
 
 

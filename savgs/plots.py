@@ -180,3 +180,30 @@ def sweep_plot(path: str | Path, offsets_deg: np.ndarray, curves: dict[str, np.n
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=8)
     _save(fig, path)
+
+
+def ratio_histograms(path: str | Path, samples: dict[str, dict[str, np.ndarray]], labels: dict[str, str],
+                     title: str) -> None:
+    """Distributions of SAVGS / passive ratios (Tables 1-2) under a parameter spread: one panel per
+    metric (``labels``: metric key -> words), one histogram per run group, 1.0 (= passive) marked."""
+    keys = list(labels)
+    cols = min(3, len(keys))
+    rows = -(-len(keys) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+    for ax, key in zip(axes.flat, keys, strict=False):
+        for group, metrics in samples.items():
+            values = np.asarray(metrics[key], dtype=float)
+            values = values[np.isfinite(values)]
+            if values.size:
+                ax.hist(values, bins=min(30, max(5, values.size // 3)), alpha=0.55, label=group)
+        ax.axvline(1.0, color="k", lw=0.6, ls="--")
+        ax.set_title(labels[key], fontsize=9)
+        ax.set_xlabel("SAVGS / passive [-]")
+        ax.set_ylabel("runs")
+        ax.grid(True, lw=0.3)
+    for ax in list(axes.flat)[len(keys):]:
+        fig.delaxes(ax)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)

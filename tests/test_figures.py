@@ -107,6 +107,16 @@ def test_road_samples_psd_and_sweep(tmp_path: Path, figures: list[Figure], corne
     assert "zs_acc" not in " ".join(ax.get_title() for ax in figures[1].axes)  # signals in words
 
 
+def test_ratio_histograms_readable(tmp_path: Path, figures: list[Figure]) -> None:
+    rng = np.random.default_rng(0)
+    labels = {"zs_acc_rms": "z̈_s RMS", "zs_acc_peak": "z̈_s Peak", "tire_force_dyn_rms": "ΔF_tz RMS",
+              "tire_force_dyn_peak": "ΔF_tz Peak"}
+    samples = {g: {k: 0.6 + 0.1 * rng.standard_normal(20) for k in labels} for g in ("bump", "road_a")}
+    plots.ratio_histograms(tmp_path / "robustness.png", samples, labels, "spread")
+    assert len(figures) == 1 and len(figures[0].axes) == len(labels)
+    assert_readable(figures[0])
+
+
 def test_error_heat_maps_log_scale(tmp_path: Path, figures: list[Figure]) -> None:
     offsets = np.linspace(-80.0, 80.0, 5)
     freqs = np.geomspace(0.1, 50.0, 6)

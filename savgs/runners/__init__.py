@@ -40,12 +40,15 @@ __all__ = ["BUSES", "DEFAULT_CORNER", "LEVELS", "LEVEL_RUNNERS", "LIMIT_SETS", "
            "run"]
 
 
-def run(req: RunRequest) -> RunResult:
-    """Run ``req`` (module docstring)."""
+def run(req: RunRequest, *, setup: ScenarioSetup | None = None,
+        controller: FirmwareController | None = None) -> RunResult:
+    """Run ``req`` (module docstring). ``setup`` replaces the one ``req``'s files give (a campaign's
+    parameter spread: the plant differs, the controller does not know it); ``controller`` replaces
+    ``req``'s artifact (a campaign's resynthesised weights)."""
     runner = LEVEL_RUNNERS.get(req.level)
     if runner is None:
         raise UserError(f"unknown level {req.level!r} ({', '.join(LEVELS)})")
-    setup = load_setup(req)
+    setup = load_setup(req) if setup is None else setup
     passive = mil.run_passive(setup.corner, setup.actuator, setup.inputs)
     load_n = setup.corner.static_tyre_load_n
     passive_metrics = run_metrics(passive.out, load_n)
@@ -54,7 +57,7 @@ def run(req: RunRequest) -> RunResult:
         return RunResult(req.scenario, req.level, passive.duration_s, setup.inputs.limits, passive_metrics,
                          limits_respected=True, energy_residual_rel=passive.energy_residual_rel(),
                          realtime_factor=passive.duration_s / passive.wall_s, runs=runs)
-    controller = load_controller(req, setup.corner)
+    controller = load_controller(req, setup.corner) if controller is None else controller
     active = runner(req, setup, controller)
     if active.plant_run is not None:
         runs["savgs"] = active.plant_run
