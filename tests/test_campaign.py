@@ -21,13 +21,13 @@ import pytest
 from common.config import ConfigError
 from firmware_model.vehicle import corner_design, load_vehicle
 from savgs import runners
-from savgs.campaign import engine, execute, spec, store
+from savgs.campaign import engine, execute, report, spec, store
 from savgs.controller_source import obtain_controller
 from savgs.runners import ConfigPaths, RunRequest
 from sim_bridge.actuator import load_actuator
 
 REPO = Path(__file__).resolve().parent.parent
-TIMING_KEYS = ("wall_s", "pid", "attempts")       # what may differ between two executions of one run
+TIMING_KEYS = ("wall_s", "cpu_s", "pid", "attempts")       # what may differ between two executions of one run
 SHORT_S = 2.6                                     # load transfer: the pulse is over at 2.4 s
 
 
@@ -216,29 +216,55 @@ def test_worker_killed_mid_campaign(tmp_path: Path, client) -> None:
     assert rerun and all(r["pid"] != killed[0] for r in rerun)
 
 
-# --- the command ---------------------------------------------------------------------------------
-
-def test_cli_json_and_report(tmp_path: Path) -> None:
+def test_weight_variant_resynthesised_cached_and_swept(tmp_path: Path, client) -> None:
     path = _write(tmp_path, f"""
-name: cli
+name: weights
 seed: 3
 runs:
   scenarios: [load_transfer]
   duration_s: {SHORT_S}
   exo_angles_deg: [110.0, 120.0, 130.0]
-replay:
-  logs: {REPO / "tests" / "data"}
+  weights:
+    - {{name: printed}}
+    - {{name: wz2_x2, scale: {{output_weights.sprung_acceleration.gain: 2.0}}}}
 """)
+    plan = spec.plan_campaign(spec.load_campaign(path))
+    results = tmp_path / "out" / "results.jsonl"
+    first = _run(plan, results, client)
+    assert (first.executed, first.failed) == (6, 0)
+    cached = list((results.parent / "controllers").glob("wz2_x2-*.json"))
+    assert len(cached) == 1
+    mtime = cached[0].stat().st_mtime_ns
+    records = {r["key"]: r for r in store.ResultStore(results).records()}
+    at = {(r["spec"]["weights"], r["spec"]["exo_angle_deg"]): r["result"]["ratio"] for r in records.values()}
+    assert all(at[("wz2_x2", a)] != at[("printed", a)] for a in (110.0, 120.0, 130.0))
+    again = _run(plan, results, client, fresh=True)             # same runs, controller from the cache
+    assert again.executed == 6 and cached[0].stat().st_mtime_ns == mtime
+    for rec in store.ResultStore(results).records():
+        assert _deterministic(rec) == _deterministic(records[rec["key"]])
+    rep = report.write_report(plan, records, results.parent)
+    assert len(rep["exo_sweeps"]) == 2
+    for sweep in rep["exo_sweeps"]:
+        assert sweep["angles_deg"] == [110.0, 120.0, 130.0]
+        assert sweep["optimum_deg"] == sweep["angles_deg"][int(np.argmin(sweep["zs_acc_rms_ratio"]))]
+    assert Path(rep["files"]["exo_sweep_1"]).is_file() and Path(rep["files"]["markdown"]).is_file()
+
+
+# --- the command ---------------------------------------------------------------------------------
+
+def test_cli_json_and_fleet_report(tmp_path: Path) -> None:
+    path = _write(tmp_path, f"name: cli\nseed: 3\nreplay:\n  logs: {REPO / 'tests' / 'data'}\n")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "savgs", "campaign", str(path), "--workers", "1", "--out", str(out), "--json"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(REPO)), check=False)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     assert proc.returncode == 0, proc.stderr
     obj = json.loads(proc.stdout)
     assert list(obj)[:5] == ["runs", "failed", "retried", "speedup_vs_serial", "results"]
-    assert (obj["runs"], obj["failed"], obj["retried"]) == (4, 0, 0)
-    report = json.loads((out / "report.json").read_text())
-    assert report["fleet"]["logs"] == 1 and report["fleet"]["mismatches"] == 0
-    sweep = report["exo_sweeps"][0]
-    assert sweep["angles_deg"] == [110.0, 120.0, 130.0]
-    assert sweep["optimum_deg"] == sweep["angles_deg"][int(np.argmin(sweep["zs_acc_rms_ratio"]))]
-    assert Path(report["files"]["exo_sweep_0"]).is_file()
+    assert (obj["runs"], obj["failed"], obj["retried"], obj["executed"]) == (1, 0, 0, 1)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["fleet"]["logs"] == 1 and rep["fleet"]["mismatches"] == 0
+    assert rep["fleet"]["per_log"][0]["commands_compared"] > 0
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)   # resumed: nothing to do
+    again = json.loads(proc.stdout)
+    assert (again["executed"], again["skipped"], again["speedup_vs_serial"]) == (0, 1, None)

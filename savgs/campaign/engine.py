@@ -127,14 +127,25 @@ def _failed(spec: dict[str, Any], exc: BaseException) -> dict[str, Any]:
             "wall_s": 0.0}
 
 
+def pending(plan: Plan, store: ResultStore) -> list[dict[str, Any]]:
+    """The runs of ``plan`` without an ``ok`` record in ``store``, in plan order."""
+    done = store.finished()
+    return [r for r in plan.runs if r["key"] not in done]
+
+
+def nothing_to_do(plan: Plan, store: ResultStore) -> CampaignSummary:
+    """The summary of a campaign whose every run is finished (no cluster is started for it)."""
+    return CampaignSummary(runs=len(plan.runs), executed=0, skipped=len(plan.runs), failed=0, retried=0, wall_s=0.0,
+                           run_wall_s=0.0, workers=0, results=store.path, torn_bytes=store.torn_bytes)
+
+
 def run_campaign(plan: Plan, store: ResultStore, client: Any, opts: EngineOptions, cache_dir: Path) -> CampaignSummary:
     """Run every run of ``plan`` without an ``ok`` record in ``store`` (module docstring)."""
     from distributed import as_completed
     from tqdm import tqdm
 
-    keys = {r["key"] for r in plan.runs}
-    done = {k for k in store.finished() if k in keys}
-    todo = [r for r in plan.runs if r["key"] not in done]
+    todo = pending(plan, store)
+    done = len(plan.runs) - len(todo)
     workers = len(client.scheduler_info()["workers"])
     t0 = time.perf_counter()
     artifacts, synths = _controllers(plan, todo, client, cache_dir, opts.retries)
@@ -167,6 +178,6 @@ def run_campaign(plan: Plan, store: ResultStore, client: Any, opts: EngineOption
                 run_wall_s += record["wall_s"]
                 bar.update(1)
     wall_s = time.perf_counter() - t0
-    return CampaignSummary(runs=len(plan.runs), executed=len(todo), skipped=len(done), failed=failed, retried=retried,
+    return CampaignSummary(runs=len(plan.runs), executed=len(todo), skipped=done, failed=failed, retried=retried,
                            wall_s=wall_s, run_wall_s=run_wall_s, workers=workers, results=store.path,
                            torn_bytes=store.torn_bytes)

@@ -6,8 +6,8 @@ controller and the firmware keep the nominal design: the ECU does not know the c
 exogenous angle Δθ_e set on the scenario's inputs (Fig. 24) and the given controller artifact; a
 replay spec into ``savgs.replay.session.replay_lockstep``; and a weight variant into its
 resynthesised artifact (§3, ``savgs.fidelity.build_controller``). A run's record holds its spec, its
-``status`` (``ok``, or ``failed`` with the one-line error of a user mistake), the result and its wall
-time [s]. Nothing is written here: the client streams the records (``savgs.campaign.store``).
+``status`` (``ok``, or ``failed`` with the one-line error of a user mistake), the result, its wall
+time and its CPU time [s]. Nothing is written here: the client streams the records (``savgs.campaign.store``).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def _replay(spec: dict[str, Any], configs: ConfigPaths) -> dict[str, Any]:
 def execute(spec: dict[str, Any], artifact: ControllerArtifact | str | None, configs: ConfigPaths) -> dict[str, Any]:
     """The record of one run (module docstring); a user mistake is a ``failed`` record, anything
     else raises (and the engine retries it)."""
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     record: dict[str, Any] = {"key": spec["key"], "spec": spec, "pid": os.getpid()}
     try:
         if spec["kind"] == "replay":
@@ -91,4 +91,5 @@ def execute(spec: dict[str, Any], artifact: ControllerArtifact | str | None, con
     except USER_ERRORS as exc:
         record.update(status="failed", error=str(exc))
     record["wall_s"] = time.perf_counter() - t0
+    record["cpu_s"] = time.process_time() - cpu0     # the run's CPU time: its cost, whatever else loads the machine
     return record

@@ -39,7 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from savgs.campaign.engine import EngineOptions, connect, run_campaign
+    from savgs.campaign.engine import EngineOptions, connect, nothing_to_do, pending, run_campaign
     from savgs.campaign.report import write_report
     from savgs.campaign.spec import load_campaign, plan_campaign
     from savgs.campaign.store import ResultStore
@@ -57,8 +57,11 @@ def run(args: argparse.Namespace) -> int:
     with ResultStore(out_dir / RESULTS_NAME, fresh=args.fresh) as store:
         if store.torn_bytes:
             print(f"savgs campaign: cut a torn last line ({store.torn_bytes} bytes) from {store.path}", file=sys.stderr)
-        with connect(opts) as client:
-            summary = run_campaign(plan, store, client, opts, out_dir / CONTROLLERS_DIR)
+        if pending(plan, store):
+            with connect(opts) as client:
+                summary = run_campaign(plan, store, client, opts, out_dir / CONTROLLERS_DIR)
+        else:
+            summary = nothing_to_do(plan, store)
         report = write_report(plan, {r["key"]: r for r in store.records()}, out_dir)
     obj = {"runs": summary.runs, "failed": summary.failed, "retried": summary.retried,
            "speedup_vs_serial": summary.speedup_vs_serial, "results": str(summary.results),
