@@ -1,7 +1,8 @@
 # A small campaign to try `savgs campaign` (about a minute on this 2-core machine with --workers 2
 # and both cores free: ~80 CPU-s of runs): Table 1's two events and road A under a 3 x 2 x 2
-# parameter spread (36 MIL runs) and the fleet replay of the reference SIL log. Read by savgs/campaign/spec.py; factors multiply the nominal values of
-# config/vehicle.yaml (rear corner) and config/actuator.yaml.
+# parameter spread (36 MIL runs) and the fleet replay of the reference SIL log. Read by
+# savgs/campaign/spec.py; factors multiply the nominal values of config/vehicle.yaml (rear corner)
+# and config/actuator.yaml.
 name: quick
 seed: 20261216                 # every sampled value and drawn seed derives from it
 corner: rear
