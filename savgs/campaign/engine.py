@@ -124,7 +124,7 @@ def _controllers(plan: Plan, todo: list[dict[str, Any]], client: Any, cache_dir:
 
 def _failed(spec: dict[str, Any], exc: BaseException) -> dict[str, Any]:
     return {"key": spec["key"], "spec": spec, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
-            "wall_s": 0.0}
+            "wall_s": 0.0, "cpu_s": 0.0}
 
 
 def pending(plan: Plan, store: ResultStore) -> list[dict[str, Any]]:
