@@ -56,6 +56,7 @@ COMMANDS = (
     Command("replay", "savgs.commands.replay", "replay a recorded log through the daemon and compare its commands"),
     Command("export-mf4", "savgs.commands.export_mf4",
             "a daemon-side (or SIL) log as ASAM MDF 4: raw frames, DBC, internal signals with units"),
+    Command("campaign", "savgs.commands.campaign", "run a campaign file (sweeps, spread, fleet replay) on Dask"),
 )
 
 
