@@ -131,19 +131,50 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
     return obj
 
 
+BASE_KEY = "base"   # a mapping file with this key is a merge patch over the file it names
+
+
 def read_yaml(path: str | Path) -> Any:
-    """Parse a YAML file; a missing or malformed file becomes a ConfigError."""
-    p = Path(path)
+    """Parse a YAML file; a missing or malformed file becomes a ConfigError. A top-level
+    mapping with ``base: OTHER.yaml`` (relative to this file) is a JSON merge patch (RFC 7386)
+    over that file: a mapping merges key by key, ``null`` removes the key, anything else
+    replaces it. Relative paths inside the result are then relative to this file."""
+    return _read_yaml(Path(path), ())
+
+
+def _read_yaml(p: Path, seen: tuple[Path, ...]) -> Any:
     try:
         text = p.read_text()
     except OSError as exc:
         raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
     try:
-        return yaml.safe_load(text)
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else ""
         raise ConfigError(str(p), where, f"invalid YAML: {getattr(exc, 'problem', exc)}") from None
+    if not isinstance(data, dict) or BASE_KEY not in data:
+        return data
+    base = data.pop(BASE_KEY)
+    if not isinstance(base, str):
+        raise ConfigError(str(p), BASE_KEY, f"must be a file name, got {base!r}")
+    base_path = (p.parent / base).resolve()
+    if base_path in seen or base_path == p.resolve():
+        raise ConfigError(str(p), BASE_KEY, f"{base} is a base of itself")
+    return merge_patch(_read_yaml(base_path, (*seen, p.resolve())), data)
+
+
+def merge_patch(target: Any, patch: Any) -> Any:
+    """RFC 7386 JSON merge patch of ``patch`` over ``target`` (new objects; inputs unchanged)."""
+    if not isinstance(patch, dict):
+        return patch
+    out = dict(target) if isinstance(target, dict) else {}
+    for key, value in patch.items():
+        if value is None:
+            out.pop(key, None)
+        else:
+            out[key] = merge_patch(out.get(key), value)
+    return out
 
 
 def load_yaml(cls: type[T], path: str | Path, section: str | None = None) -> T:

@@ -176,7 +176,7 @@ def _build_law(factory: Callable[..., Any], spec: str, axle: str, config: Daemon
 
 def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: Any) -> float:
     """Worst-case bus load at ``rate_hz``; refuse a rate the bus cannot carry."""
-    load = bus_load(codec_database, bus_config.bitrate, config.rate_hz).load_worst_case
+    load = bus_load(codec_database, bus_config.bitrate, config.rate_hz, bus_config.data_bitrate).load_worst_case
     if load > FULL_LOAD:
         raise DaemonError(f"rate_hz {config.rate_hz:g} needs {load:.0%} of the {bus_config.bitrate} bit/s bus "
                           "(worst case): the bus cannot carry it; lower the rate or raise the bitrate")

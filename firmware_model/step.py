@@ -19,6 +19,7 @@ Each cycle, from the four measurements (sprung and unsprung accelerometers, LVDT
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -186,10 +187,14 @@ class FirmwareController:
 
 def load_control_law(axle: str = "rear", artifact: str | None = None, vehicle: str = str(DEFAULT_VEHICLE_PATH),
                      firmware: str = str(DEFAULT_FIRMWARE_PATH), actuator: str = str(DEFAULT_ACTUATOR_PATH),
-                     controller_config: str = str(DEFAULT_CONTROLLER_CONFIG)) -> FirmwareController:
+                     controller_config: str = str(DEFAULT_CONTROLLER_CONFIG),
+                     artifacts: Mapping[str, str] | None = None) -> FirmwareController:
     """The firmware as the daemon flashes it for one corner of ``axle`` (``control_law.factory``
-    in config/daemon.yaml): the axle's artifact (default ``DEFAULT_ARTIFACTS[axle]``), refused if
-    corrupt or stale against the controller and vehicle YAML, plus the axle's design data."""
+    in config/daemon.yaml): the axle's artifact (``artifact``, else ``artifacts[axle]``, else
+    ``DEFAULT_ARTIFACTS[axle]``), refused if corrupt or stale against the controller and vehicle
+    YAML, plus the axle's design data."""
+    if artifact is None and artifacts is not None:
+        artifact = artifacts.get(axle)
     if artifact is None:
         if axle not in DEFAULT_ARTIFACTS:
             raise ValueError(f"no default controller artifact for axle {axle!r} "

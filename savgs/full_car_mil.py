@@ -39,7 +39,7 @@ from sim_bridge import full_car_plant as fc
 from sim_bridge import plant
 from sim_bridge.actuator import DEFAULT_ACTUATOR_PATH, ActuatorParams, load_actuator
 from sim_bridge.full_car_roads import FullCarInputs, full_car_inputs, scenario_names
-from sim_bridge.sensors import Sensor, load_sensors, make_sensors
+from sim_bridge.sensors import Sensor, corner_sensor_seed, load_sensors, make_sensors
 
 PLANT_STEP_S = 2.5e-4  # DESIGN §3: random roads at 100 km/h carry content to ~280 Hz
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -270,8 +270,7 @@ def corner_sensors(car: FullCarDesign, sensors_path: str, seed: int | None) -> l
     config = load_sensors(sensors_path, control_rate_hz(*load_contract()))
     streams = []
     for c in car.corners:
-        parts = [c.sensor_stream] if seed is None else [seed, c.sensor_stream]
-        streams.append(make_sensors(config, int(np.random.SeedSequence(parts).generate_state(1)[0])))
+        streams.append(make_sensors(config, corner_sensor_seed(c.sensor_stream, seed)))
     return streams
 
 

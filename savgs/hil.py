@@ -34,6 +34,7 @@ import can
 import yaml
 
 from common.atomic import write_text
+from common.config import read_yaml
 from common.procs import reap
 from dbc.contract import load_contract
 from sim_bridge.node import load_sim_config
@@ -262,6 +263,10 @@ class HilRequest:
     # Another program in the simulator's place (fault injection, replay): "{bus_yaml}" in it is
     # replaced by the run's bus config.
     sim_cmd_template: tuple[str, ...] | None = None
+    # The daemon's control_law.args instead of artifact/vehicle/controller_config (the full car:
+    # one artifact per axle); and an override of ecu.supervisor.fault_domain.
+    law_args: dict[str, Any] | None = None
+    fault_domain: str | None = None
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
@@ -282,10 +287,14 @@ def run_hil(req: HilRequest) -> HilRun:
     interface = "socketcan" if bus == "vcan0" else "udp_multicast"
     bus_yaml = work / "bus.yaml"
     kwargs = write_bus_config(req.bus_config, bus_yaml, interface)
-    daemon_data = yaml.safe_load(Path(req.daemon_config).read_text())
-    daemon_data["control_law"]["args"] = {"artifact": str(Path(req.artifact_path).resolve()),
-                                          "vehicle": str(Path(req.vehicle_path).resolve()),
-                                          "controller_config": str(Path(req.controller_config).resolve())}
+    daemon_data = read_yaml(req.daemon_config)   # a merge patch resolved against its base
+    if daemon_data.get("network") is not None:    # relative to the original file, not to the copy
+        daemon_data["network"] = str((Path(req.daemon_config).resolve().parent / daemon_data["network"]).resolve())
+    daemon_data["control_law"]["args"] = req.law_args if req.law_args is not None else {
+        "artifact": str(Path(req.artifact_path).resolve()), "vehicle": str(Path(req.vehicle_path).resolve()),
+        "controller_config": str(Path(req.controller_config).resolve())}
+    if req.fault_domain is not None:
+        daemon_data["ecu"]["supervisor"]["fault_domain"] = req.fault_domain
     daemon_data["paths"] = {"timing_histogram": str(work / "daemon_timing.json"),
                             "summary": str(work / "daemon_summary.json")}
     daemon_yaml = work / "daemon.yaml"

@@ -13,16 +13,19 @@ from __future__ import annotations
 
 import time
 import uuid
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import can
 
+from daemon.corner import ControlLaw
 from daemon.ecu import EcuCore
 from daemon.main import DaemonConfig
 from dbc.codec import Codec
 from dbc.contract import resolve_network
 from firmware_model.step import FirmwareController
+from sim_bridge.full_car_node import FullCarNode
 from sim_bridge.node import SimNode
 
 
@@ -43,13 +46,18 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
     return frames
 
 
-def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: FirmwareController,
-            exo_angle_deg: float, listener: can.Listener | None = None) -> SilResult:
-    """Run ``node``'s scenario to its end with the ECU cycle in the loop. ``listener`` (e.g. a
-    ``can.Logger``: ``savgs record --sil``) is given every frame put on the bus, in bus order."""
+def run_sil(node: SimNode | FullCarNode, daemon_cfg: DaemonConfig, codec: Codec,
+            law: FirmwareController | Mapping[str, ControlLaw], exo_angle_deg: float,
+            listener: can.Listener | None = None,
+            sensor_fault: Callable[[can.Message], can.Message | None] | None = None) -> SilResult:
+    """Run ``node``'s scenario to its end with the ECU cycle in the loop. ``law``: one law for
+    every corner's controller (each corner gets it: one-corner networks), or one per corner name.
+    ``listener`` (e.g. a ``can.Logger``: ``savgs record --sil``) is given every frame put on the
+    bus, in bus order. ``sensor_fault`` (fault injection) sees every sensor frame before it goes
+    on the bus and returns the frame to send (possibly altered) or None to drop it."""
     network = resolve_network(codec, daemon_cfg.network_path)
-    ecu = EcuCore(daemon_cfg.ecu, codec, network, {c.name: law for c in network.corners}, rate_hz=daemon_cfg.rate_hz,
-                  exo_angle_deg=exo_angle_deg)
+    laws = law if isinstance(law, Mapping) else {c.name: law for c in network.corners}
+    ecu = EcuCore(daemon_cfg.ecu, codec, network, laws, rate_hz=daemon_cfg.rate_hz, exo_angle_deg=exo_angle_deg)
     channel = f"savgs-sil-{uuid.uuid4().hex}"  # private channel: runs in one process never meet
     options = {"interface": "virtual", "channel": channel, "preserve_timestamps": True,
                "receive_own_messages": False}
@@ -60,7 +68,10 @@ def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: Firmware
         t0 = time.perf_counter()
         k = 0
         while (now_s := k * period_s) <= end_s:
-            for frame in node.advance(now_s, _drain(sim_bus)):
+            for sent in node.advance(now_s, _drain(sim_bus)):
+                frame = sent if sensor_fault is None else sensor_fault(sent)
+                if frame is None:
+                    continue
                 sim_bus.send(frame)
                 to_ecu += 1
                 if listener is not None:

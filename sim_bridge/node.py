@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +81,7 @@ class SimFiles:
     sensors: str
     scenarios: str
     network: str
+    full_car: str = "full_car.yaml"   # the four-corner car (a multi-corner network's node, sim_bridge.full_car_node)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,21 +163,12 @@ class SimNode:
         self._peek = np.zeros(plant.OUT_SIZE)
         self._peek_k = -1
         self.wiring = wiring
-        self.link = DriveLink(codec, wiring, drive, self.dt_s)
-        # Sensor side.
-        models = make_sensors(sensors, sensor_seed)
+        self.port = CornerPort(codec, wiring, drive, self.dt_s, make_sensors(sensors, sensor_seed), sensors,
+                               corner.theta_sl_min0_rad, self.setup.dv)
+        self.link = self.port.link
         self._sender = E2ESender(codec)
-        by_frame: dict[str, dict[str, str]] = {}
-        for role, ref in wiring.inputs.items():
-            if role in SENSOR_OF_ROLE:
-                by_frame.setdefault(ref.frame, {})[ref.signal] = role
-        self._schedules = [_schedule(codec, frame, roles, models, sensors) for frame, roles in by_frame.items()]
-        self._schedules.sort(key=lambda s: codec.frame(s.frame).frame_id)  # same-instant frames in ID order
-        status_refs = {**wiring.drive_status, "drive_fault": wiring.inputs["drive_fault"]}
-        self._status_of = {f: tuple((role, ref.signal) for role, ref in status_refs.items() if ref.frame == f)
-                           for f in by_frame}
-        speed = wiring.drive_status["sl_speed_rad_s"]
-        self._speed_range = codec.frame(speed.frame).ranges[speed.signal]
+        self._schedules = self.port.schedules
+        self._entries = due_order(codec, [self.port])
         self._warm_up()
 
     # -- public state ----------------------------------------------------------------------
@@ -272,7 +264,7 @@ class SimNode:
     # -- sensor frames ---------------------------------------------------------------------
 
     def _row_of(self, instant_s: float) -> int:
-        return math.floor(instant_s / self.dt_s + GRID_TOL_STEPS)
+        return _row_of(instant_s, self.dt_s)
 
     def _row(self, k: int) -> tuple[np.ndarray, bool]:
         """Outputs at step k and whether a valid command is live there."""
@@ -287,29 +279,61 @@ class SimNode:
         return self._peek, self.link.live
 
     def _emit(self, until_s: float) -> list[can.Message]:
-        frames: list[can.Message] = []
-        limit_s = until_s + GRID_TOL_STEPS * self.dt_s
-        while True:
-            best, t = None, limit_s
-            for s in self._schedules:
-                ts = s.next_s
-                if ts <= t and (best is None or ts < t) and self._row_of(ts) < self.n_steps:
-                    best, t = s, ts
-            if best is None:
-                return frames
-            row, live = self._row(self._row_of(t))
-            signals = {sig: sensor.sample(self._true_value(role, row)) for sig, role, sensor in best.sensors}
-            status = self._status_of[best.frame]
-            if status:
-                values = self._drive_status(row, live)
-                signals.update({sig: values[role] for role, sig in status})
-            frames.append(self._sender.encode(best.frame, signals, t))
-            best.step_on()
+        return emit_due(self._entries, self._sender, until_s + GRID_TOL_STEPS * self.dt_s, self.n_steps,
+                        self.dt_s, self._port_row)
+
+    def _port_row(self, port: CornerPort, k: int) -> tuple[np.ndarray, bool]:
+        return self._row(k)
+
+    def _warm_up(self) -> None:
+        """Compile the plant and its energy balance before any pacing starts (numba JIT, ~2 s
+        the first time in a process)."""
+        scratch = np.zeros((1, plant.OUT_SIZE))
+        s = self.setup
+        plant.rk4_run(self._x.copy(), 0, 1, self.dt_s, self._h, self._hd, self._f, 0.0, s.pv, s.lk, s.dv, scratch)
+        plant.outputs_now(self._x, self._h[0], self._hd[0], self._f[0], s.pv, s.lk, s.dv, scratch[0])
+        plant.energy_residual(s, self._x, self._x)
+
+
+class CornerPort:
+    """One corner's side of the bus: its sensor nodes (one ``_Schedule`` per input frame, the
+    sensor models, in DBC frame-ID order), its drive's command receiver (``DriveLink``) and the
+    drive-status values it sends (module docstring: roles, z down). Plant-free: the node that
+    owns the plant hands it the output row of the sample instant (``plant.OUT_*``)."""
+
+    def __init__(self, codec: Codec, wiring: CornerWiring, drive: DriveCommandParams, dt_s: float,
+                 models: Mapping[str, Sensor], sensors: SensorsConfig, theta_sl_min0_rad: float,
+                 dv: np.ndarray) -> None:
+        self.wiring = wiring
+        self.link = DriveLink(codec, wiring, drive, dt_s)
+        self._theta_min0_rad = theta_sl_min0_rad
+        self._dv = dv
+        by_frame: dict[str, dict[str, str]] = {}
+        for role, ref in wiring.inputs.items():
+            if role in SENSOR_OF_ROLE:
+                by_frame.setdefault(ref.frame, {})[ref.signal] = role
+        self.schedules = [_schedule(codec, frame, roles, models, sensors) for frame, roles in by_frame.items()]
+        self.schedules.sort(key=lambda s: codec.frame(s.frame).frame_id)  # same-instant frames in ID order
+        status_refs = {**wiring.drive_status, "drive_fault": wiring.inputs["drive_fault"]}
+        self._status_of = {f: tuple((role, ref.signal) for role, ref in status_refs.items() if ref.frame == f)
+                           for f in by_frame}
+        speed = wiring.drive_status["sl_speed_rad_s"]
+        self._speed_range = codec.frame(speed.frame).ranges[speed.signal]
+
+    def signals(self, schedule: _Schedule, row: np.ndarray, live: bool) -> dict[str, float]:
+        """The signal values of ``schedule``'s frame at a sample instant whose plant outputs are
+        ``row`` (``live``: a valid command is live there); draws one sample of each sensor."""
+        signals = {sig: sensor.sample(self._true_value(role, row)) for sig, role, sensor in schedule.sensors}
+        status = self._status_of[schedule.frame]
+        if status:
+            values = self._drive_status(row, live)
+            signals.update({sig: values[role] for role, sig in status})
+        return signals
 
     def _true_value(self, role: str, row: np.ndarray) -> float:
         """The plant quantity an input role measures (z down; encoder from θ_SL^(min), one turn)."""
         if role == "sl_angle_rad":
-            return (float(row[plant.OUT_TH_SL]) - self.corner.theta_sl_min0_rad) % TWO_PI
+            return (float(row[plant.OUT_TH_SL]) - self._theta_min0_rad) % TWO_PI
         return float(row[PLANT_OUTPUT_OF_ROLE[role]])
 
     def _drive_status(self, row: np.ndarray, live: bool) -> dict[str, float]:
@@ -325,7 +349,7 @@ class SimNode:
         """Which bound of ``actuator.torque_window`` clamps: torque, power, or back-EMF (speed)."""
         if not limited:
             return 0, 0, 0
-        dv = self.setup.dv
+        dv = self._dv
         t_max = dv[act.DV_TORQUE_MAX]
         if abs(abs(torque_n_m) - t_max) <= LIMIT_RTOL * t_max:
             return 1, 0, 0
@@ -335,14 +359,39 @@ class SimNode:
             return 0, 1, 0
         return 0, 0, 1
 
-    def _warm_up(self) -> None:
-        """Compile the plant and its energy balance before any pacing starts (numba JIT, ~2 s
-        the first time in a process)."""
-        scratch = np.zeros((1, plant.OUT_SIZE))
-        s = self.setup
-        plant.rk4_run(self._x.copy(), 0, 1, self.dt_s, self._h, self._hd, self._f, 0.0, s.pv, s.lk, s.dv, scratch)
-        plant.outputs_now(self._x, self._h[0], self._hd[0], self._f[0], s.pv, s.lk, s.dv, scratch[0])
-        plant.energy_residual(s, self._x, self._x)
+
+def due_order(codec: Codec, ports: Sequence[CornerPort]) -> list[tuple[_Schedule, CornerPort]]:
+    """Every sensor frame of ``ports`` with its port, in DBC frame-ID order (same-instant frames
+    go on the bus in that order)."""
+    entries = [(s, p) for p in ports for s in p.schedules]
+    entries.sort(key=lambda e: codec.frame(e[0].frame).frame_id)
+    return entries
+
+
+def emit_due(entries: Sequence[tuple[_Schedule, CornerPort]], sender: E2ESender, limit_s: float, n_steps: int,
+             dt_s: float, row_at: Callable[[CornerPort, int], tuple[np.ndarray, bool]]) -> list[can.Message]:
+    """The sensor frames of every sample instant ≤ ``limit_s`` (earliest first, ties in the order
+    of ``entries``), each from the plant outputs of the latest step start ≤ its instant
+    (``row_at(port, k)``: outputs at step k and whether a command is live); instants on or after
+    the run's last step (``n_steps``) are never sent."""
+    frames: list[can.Message] = []
+    while True:
+        best, t = None, limit_s
+        for entry in entries:
+            ts = entry[0].next_s
+            if ts <= t and (best is None or ts < t) and _row_of(ts, dt_s) < n_steps:
+                best, t = entry, ts
+        if best is None:
+            return frames
+        schedule, port = best
+        row, live = row_at(port, _row_of(t, dt_s))
+        frames.append(sender.encode(schedule.frame, port.signals(schedule, row, live), t))
+        schedule.step_on()
+
+
+def _row_of(instant_s: float, dt_s: float) -> int:
+    """The plant step whose start is the latest ≤ ``instant_s``."""
+    return math.floor(instant_s / dt_s + GRID_TOL_STEPS)
 
 
 def _schedule(codec: Codec, frame: str, roles: Mapping[str, str], models: Mapping[str, Sensor],

@@ -215,3 +215,11 @@ class Sensor:
 def make_sensors(config: SensorsConfig, run_seed: int | None = None) -> dict[str, Sensor]:
     """One ``Sensor`` per configured signal, keyed by field name; ``run_seed`` re-seeds them all."""
     return {f.name: Sensor(getattr(config, f.name), run_seed) for f in dataclasses.fields(config)}
+
+
+def corner_sensor_seed(stream: int, seed: int | None = None) -> int:
+    """The run seed of one corner's sensors in a multi-corner car: the corner's own stream
+    (``sensor_stream`` of config/full_car.yaml) mixed with the run seed, if any, so the corners'
+    noise is independent and the same at every level."""
+    parts = [stream] if seed is None else [seed, stream]
+    return int(np.random.SeedSequence(parts).generate_state(1)[0])
