@@ -40,7 +40,7 @@ from sim_bridge import actuator as act
 from sim_bridge import full_car_plant as fc
 from sim_bridge import plant
 from sim_bridge.drive_link import GRID_TOL_STEPS, DriveCommandParams
-from sim_bridge.full_car_roads import FullCarInputs, full_car_inputs
+from sim_bridge.full_car_roads import FullCarInputs, full_car_inputs, scenario_names
 from sim_bridge.node import MAX_PLANT_STEP_S, CornerPort, SimConfig, due_order, emit_due
 from sim_bridge.sensors import SensorsConfig, corner_sensor_seed, load_sensors, make_sensors
 
@@ -130,6 +130,8 @@ class FullCarNode:
             for i, c in enumerate(car.corners))
         self._index = {id(p): i for i, p in enumerate(self.ports)}
         self._links = tuple(p.link for p in self.ports)
+        self._command_ids = frozenset(codec.frame(f).frame_id for f in network.command_frames)
+        self.ignored_frames = 0   # received frames that are no command frame (never decoded)
         self._sender = E2ESender(codec)
         self._schedules = [s for p in self.ports for s in p.schedules]
         self._entries = due_order(codec, self.ports)
@@ -173,9 +175,12 @@ class FullCarNode:
         if until_s < self._until_s - GRID_TOL_STEPS * self.dt_s:
             raise ValueError(f"advance: until_s {until_s} is before the node's time {self._until_s}")
         self._until_s = max(self._until_s, until_s)
-        if received:
-            for link in self._links:
-                link.receive(received)
+        if received:   # only the command frames reach the drives (the rest: own echoes, status)
+            commands = [m for m in received if m.arbitration_id in self._command_ids]
+            self.ignored_frames += len(received) - len(commands)
+            if commands:
+                for link in self._links:
+                    link.receive(commands)
         k_end = min(self.n_steps, math.ceil(until_s / self.dt_s - GRID_TOL_STEPS))
         self._integrate_to(k_end)
         return emit_due(self._entries, self._sender, until_s + GRID_TOL_STEPS * self.dt_s, self.n_steps,
@@ -207,6 +212,7 @@ class FullCarNode:
             "energy_flow_j": flow_j,
             "frames_sent": self.frames_sent,
             "commands": {p.wiring.name: p.link.counts() for p in self.ports},
+            "ignored_frames": self.ignored_frames,
         }
 
     # -- the core --------------------------------------------------------------------------
@@ -278,3 +284,18 @@ def node_for_config(config: SimConfig, scenario: str, duration_s: float | None =
     if len(resolve_network(codec, config.files.network).corners) == 1:
         return node_from_config(config, scenario, duration_s, **kw)
     return full_node_from_config(config, scenario, duration_s, **kw)
+
+
+def check_scenario(config: SimConfig, scenario: str) -> None:
+    """``ConfigError`` unless the node of ``config`` can play ``scenario`` (the quarter car's
+    scenarios file, or the full car's scenarios with its two-track road)."""
+    from sim_bridge.scenarios import load_scenario
+
+    codec = load_codec(network_dbc_path(config.files.network))
+    if len(resolve_network(codec, config.files.network).corners) == 1:
+        load_scenario(config.files.scenarios, scenario)
+        return
+    names = scenario_names(load_full_car(config.files.full_car))
+    if scenario not in names:
+        raise ConfigError(config.files.scenarios, f"scenarios.{scenario}",
+                          f"not a full-car scenario (known: {', '.join(names)})")

@@ -1,6 +1,10 @@
-"""``savgs simulate --vehicle full`` and ``savgs tables --vehicle full``: the full car of §4.3 at MIL.
+"""``savgs simulate --vehicle full`` and ``savgs tables --vehicle full``: the full car of §4.3.
 
-``simulate`` prints the DESIGN §8 full-car object (one scenario, passive vs SAVGS); ``tables``
+``simulate`` prints the DESIGN §8 full-car object (one scenario, passive vs SAVGS) at MIL
+(``savgs.full_car_mil``) or, on the CAN FD vehicle network, at SIL and HIL
+(``savgs.runners.full_car``: plus ``ecu``, ``safe_cycles`` and at HIL ``timing`` and ``bus``;
+``--sim-config``, ``--daemon-config`` and ``--bus-config`` left at the quarter car's defaults
+mean the full car's config/sim_full.yaml, daemon_full.yaml and bus_full.yaml); ``tables``
 runs roads A-C (continuous limits) and the bump (peak limits), writes ``table3.md``,
 ``table3.json`` and ``fig25_bump.png`` to ``--out`` atomically and prints Table 3 beside the
 paper's. The axles' default controller artifacts (``savgs synth [--corner front]``) are built
@@ -63,14 +67,39 @@ def _run(req: fcm.FullCarRequest) -> fcm.FullCarResult:
         raise UserError(f"scenario {req.scenario}: {exc}") from None
 
 
+def _full_config(given: str, quarter_default: Path, full_default: Path) -> Path:
+    """The full car's own config where the option was left at the quarter car's default."""
+    return full_default if Path(given) == quarter_default else Path(given)
+
+
+def _level_report(args: argparse.Namespace) -> dict[str, Any]:
+    """The full car at SIL or HIL (``savgs.runners.full_car``)."""
+    from savgs.paths import DEFAULT_BUS_CONFIG, DEFAULT_DAEMON_CONFIG, DEFAULT_SIM_CONFIG
+    from savgs.runners import full_car as levels
+
+    if args.passive_only:
+        raise UserError(f"--passive-only: the passive car has no bus; run it at --level mil, not {args.level}")
+    req = levels.FullLevelRequest(
+        _request(args, args.scenario, limits=args.limits), level=args.level, bus=args.bus,
+        out_dir=Path(args.out) if args.out else None,
+        sim_config=_full_config(args.sim_config, DEFAULT_SIM_CONFIG, levels.DEFAULT_SIM_FULL_CONFIG),
+        daemon_config=_full_config(args.daemon_config, DEFAULT_DAEMON_CONFIG, levels.DEFAULT_DAEMON_FULL_CONFIG),
+        bus_config=_full_config(args.bus_config, DEFAULT_BUS_CONFIG, levels.DEFAULT_BUS_FULL_CONFIG))
+    try:
+        return levels.run_full(req).report()
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise UserError(f"scenario {args.scenario}: {exc}") from None
+
+
 def run_simulate(args: argparse.Namespace) -> int:
-    if args.level != "mil":
-        raise UserError(f"--vehicle full runs at MIL only: the full car's CAN FD network (config/network_full.yaml) "
-                        f"has no simulator node and daemon runner yet, so --level {args.level} cannot run it")
     if not args.passive_only:
         _default_artifacts(args)
-    res = _run(_request(args, args.scenario, limits=args.limits, passive_only=args.passive_only))
-    report = res.report()
+    if args.level == "mil":
+        report = _run(_request(args, args.scenario, limits=args.limits, passive_only=args.passive_only)).report()
+    else:
+        report = _level_report(args)
     if args.json:
         emit_json(report)
     else:
@@ -80,6 +109,8 @@ def run_simulate(args: argparse.Namespace) -> int:
                              + (f"  savgs {report['savgs'][key]:12.5g}  ratio {ratio:.3f}" if ratio else "") + "\n")
         sys.stdout.write(f"energy residual {report['energy_residual_rel']:.2e}, limits respected "
                          f"{report['limits_respected']}, {report['realtime_factor']:.1f}x real time\n")
+        if "safe_cycles" in report:
+            sys.stdout.write(f"SAFE cycles per corner {report['safe_cycles']}\n")
     return 0
 
 

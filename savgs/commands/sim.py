@@ -21,9 +21,9 @@ from dbc.bus import BusSetupError, bus_kwargs, load_bus_config, open_bus
 from dbc.codec import DbcError, load_codec
 from dbc.contract import network_dbc_path
 from savgs.cli import UserError, emit_json
-from sim_bridge.node import DEFAULT_SIM_CONFIG, load_sim_config, node_from_config
+from sim_bridge.full_car_node import check_scenario, node_for_config
+from sim_bridge.node import DEFAULT_SIM_CONFIG, load_sim_config
 from sim_bridge.realtime import run_realtime
-from sim_bridge.scenarios import load_scenario
 
 DEFAULT_OUT_DIR = "out/sim"
 
@@ -49,9 +49,12 @@ def _print_summary(report: dict[str, Any]) -> None:
     late = timing["wake_late_us"]
     print(f"sim {report['scenario']}: {report['duration_s']:.3f} s simulated on {bus['interface']} {bus['channel']}, "
           f"stopped by {timing['stopped_by']}; frames {report['frames_sent']}")
-    print(f"commands applied {cmds['applied']}, rejected {sum(cmds['rejected'].values())}, late {cmds['late']}, "
-          f"watchdog trips {cmds['watchdog_trips']}")
-    print(f"zs_acc_rms {report['zs_acc_rms']:.4g} m/s^2, energy residual {report['energy_residual_rel']:.1e} "
+    per_corner = cmds if report.get("vehicle") == "full" else {"": cmds}
+    for name, c in per_corner.items():
+        print(f"{name + ' ' if name else ''}commands applied {c['applied']}, rejected {sum(c['rejected'].values())}, "
+              f"late {c['late']}, watchdog trips {c['watchdog_trips']}")
+    acc = f"zs_acc_rms {report['zs_acc_rms']:.4g} m/s^2, " if "zs_acc_rms" in report else ""
+    print(f"{acc}energy residual {report['energy_residual_rel']:.1e} "
           f"(of {report['energy_flow_j']:.3g} J), wake late p99 {late['p99']:.0f} us max {late['max']:.0f} us")
     print(f"wrote {report['files']['ground_truth']} and {report['files']['metrics']}")
 
@@ -67,15 +70,15 @@ def run(args: argparse.Namespace) -> int:
         codec = load_codec(network_dbc_path(config.files.network))
     except DbcError as exc:
         raise UserError(str(exc)) from None
-    load_scenario(config.files.scenarios, args.scenario)  # an unknown name fails before the bus is opened
+    check_scenario(config, args.scenario)  # an unknown name fails before the bus is opened
     try:
         bus = open_bus(bus_config, args.interface)  # before the ~2 s plant compile: fail fast
     except BusSetupError as exc:
         raise UserError(str(exc)) from None
     try:
         try:
-            node = node_from_config(config, args.scenario, args.duration, road_seed=args.seed, codec=codec,
-                                    limit_set=args.limits)
+            node = node_for_config(config, args.scenario, args.duration, road_seed=args.seed, codec=codec,
+                                   limit_set=args.limits)
         except ConfigError:
             raise
         except ValueError as exc:

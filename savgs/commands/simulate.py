@@ -24,7 +24,7 @@ VEHICLES = ("quarter", "full")
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run a scenario, passive vs SAVGS")
     p.add_argument("--vehicle", default="quarter", choices=VEHICLES,
-                   help="quarter: the paper's rear quarter car; full: the four-corner car of §4.3 (MIL)")
+                   help="quarter: the paper's rear quarter car; full: the four-corner car of §4.3 (CAN FD at sil/hil)")
     p.add_argument("--scenario", required=True,
                    help=f"{', '.join(SCENARIO_NAMES)}; the full car also its two-track road (config/full_car.yaml)")
     p.add_argument("--level", default="mil", choices=runners.LEVELS,
