@@ -124,8 +124,17 @@ def excursions(run: fcm.FullCarRun) -> dict[str, float]:
             "roll_acc_peak": float(np.max(np.abs(b[:, fc.BO_ACC_PHI])))}
 
 
-def _daemon_config(req: FullLevelRequest) -> DaemonConfig:
+def axle_artifacts(req: FullLevelRequest, car: FullCarDesign) -> dict[str, str]:
+    """Each axle's controller artifact: the request's override, else config/full_car.yaml's (the
+    same files the full-car MIL runs), as absolute paths."""
+    return {axle: str(Path(req.car.artifacts.get(axle, a.controller_artifact)).resolve())
+            for axle, a in car.params.axles.items()}
+
+
+def _daemon_config(req: FullLevelRequest, car: FullCarDesign) -> DaemonConfig:
     cfg = load_daemon_config(req.daemon_config)
+    law = dataclasses.replace(cfg.control_law, args={**cfg.control_law.args, "artifacts": axle_artifacts(req, car)})
+    cfg = dataclasses.replace(cfg, control_law=law)
     if req.fault_domain is not None:
         sup = dataclasses.replace(cfg.ecu.supervisor, fault_domain=req.fault_domain)
         cfg = dataclasses.replace(cfg, ecu=dataclasses.replace(cfg.ecu, supervisor=sup))
@@ -160,7 +169,7 @@ def _as_run(truth: FullCarTruth, setup: fc.FullCarSetup, wall_s: float, ecu: dic
 
 def _run_sil(req: FullLevelRequest, car: FullCarDesign, inputs: FullCarInputs) -> tuple[fcm.FullCarRun, dict]:
     sim_cfg = load_sim_config(req.sim_config)
-    daemon_cfg = _daemon_config(req)
+    daemon_cfg = _daemon_config(req, car)
     codec, network = load_network(daemon_cfg)
     rate_hz = control_rate_hz(codec, network)
     node = FullCarNode(car, load_actuator(req.car.actuator_path), inputs, load_sensors(req.car.sensors_path, rate_hz),
@@ -188,7 +197,7 @@ def hil_request(req: FullLevelRequest, inputs: FullCarInputs, workdir: Path) -> 
     rear = car.params.axles["rear"]
     law_args = {"vehicle": str(Path(car.vehicle_path).resolve()),
                 "controller_config": str(car.config_path(rear.controller_config).resolve()),
-                "artifacts": {axle: str(Path(a.controller_artifact).resolve()) for axle, a in car.params.axles.items()}}
+                "artifacts": axle_artifacts(req, car)}
     return HilRequest(scenario=req.car.scenario, duration_s=inputs.duration_s, bus=req.bus,
                       exo_angle_deg=inputs.theta_e_offset_deg, artifact_path="", controller_config="",
                       vehicle_path=str(car.vehicle_path), corner="", sim_config=str(req.sim_config),
