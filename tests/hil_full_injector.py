@@ -6,7 +6,9 @@ a time window, breaks one corner's frame:
 * ``crc``: one payload bit flipped after the E2E profile-5 CRC was computed.
 
 The window is timed from the first command frame in which every corner is ACTIVE, so a daemon slow
-to start on a loaded machine still meets the fault in ACTIVE. Run as a process (the HIL plan's
+to start on a loaded machine still meets the fault in ACTIVE. It runs with the simulator's RT setup
+(config/sim.yaml: SCHED_FIFO 70 on CPU 0; a warning where not permitted) and sends payloads encoded
+once per alive-counter value, so a loaded machine does not starve the 1 kHz grid. Run as a process (the HIL plan's
 simulator command): ``python tests/hil_full_injector.py BUS_YAML MAX_DURATION_S FAULT CORNER START_S END_S``
 (START_S/END_S after ACTIVE; the run ends TAIL_S after the window, or at MAX_DURATION_S).
 """
@@ -21,8 +23,10 @@ from pathlib import Path
 import can
 import yaml
 
+from common.rt import RealtimeSetup
 from dbc.contract import FULL_NETWORK_PATH, load_contract
 from dbc.e2e import next_counter
+from sim_bridge.node import load_sim_config
 
 PERIOD_S = 1e-3
 SPRUNG_ACC_M_S2 = 1.0          # constant input: the controllers answer with non-zero commands
@@ -47,6 +51,9 @@ def main() -> int:
             values.setdefault(ref.frame, {})[ref.signal] = roles[role]
     broken = network.corner(corner).input_frames[0]
     counters = dict.fromkeys(values, 0)
+    payloads = {name: [codec.encode_data(name, signals, n) for n in range(codec.frame(name).e2e.counter_modulo)]
+                for name, signals in values.items()}
+    RealtimeSetup(load_sim_config().realtime).apply()
     cmd_frame = network.command_frames[0]
     cmd_id = codec.frame(cmd_frame).frame_id
     mode_signals = [c.command["mode"].signal for c in network.corners]
@@ -65,9 +72,9 @@ def main() -> int:
             if since is not None and since >= end_s + TAIL_S:
                 break
             in_fault = since is not None and start_s <= since < end_s
-            for name, signals in values.items():
+            for name in values:
                 spec = codec.frame(name)
-                data = bytearray(codec.encode_data(name, signals, counters[name]))
+                data = bytearray(payloads[name][counters[name]])
                 counters[name] = next_counter(counters[name], spec.e2e.counter_modulo)
                 if name == broken and in_fault:
                     if fault == "silent":
