@@ -73,8 +73,12 @@ ecu:
     recover_debounce_cycles: 100   # M: SAFE -> ACTIVE (controller reset) after M valid cycles (100 ms)
     init_debounce_cycles: 10    # I: INIT -> ACTIVE (controller reset) after I valid cycles at start-up (10 ms)
   supervisor:                   # daemon/supervisor.py: who holds its SL with a corner whose inputs are invalid
-    # corner | axle | vehicle. vehicle: the car falls back to the passive car as a whole, symmetric in
-    # pitch and roll; the a-priori safest until the per-policy full-car fault runs (issue 12) say otherwise.
+    # corner | axle | vehicle. Measured (`python -m savgs.full_car_faults`: FL's corner frame silent from
+    # 1.8 s on the bump, from 5 s on 20 s of road B, SIL): worst body angle beyond the passive car's,
+    # vehicle 0.06 deg, axle 0.15 deg (road B pitch 0.55 vs 0.39 deg passive), corner 0.32 deg (road B
+    # roll 0.32 deg, roll acceleration peak 2.4 rad/s^2 against 0.13 under vehicle); comfort is the
+    # price: bump CM acceleration RMS ratio 1.02 (vehicle), 0.72 (axle), 0.59 (corner). vehicle: the
+    # car falls back to the passive car as a whole, no roll or pitch it would not have without SAVGS.
     # A one-corner network (the quarter car) is the same under every policy.
     fault_domain: vehicle
   command:

@@ -263,6 +263,10 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
+    if len(network.corners) > 1:   # a vehicle: each corner's own sensor-to-command latency too
+        ids = {c.name: {codec.frame(f).frame_id for f in c.input_frames} for c in network.corners}
+        timing.track_corners({name: [i for i, st in enumerate(core.validity.inputs) if st.frame_id in fids]
+                              for name, fids in ids.items()})
     recorder = _open_recorder(record_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop
@@ -381,6 +385,7 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     all_inputs = (1 << len(inputs)) - 1
     period_s, period_start = core.period_s, sensor_period_start_s
     ns = NS_PER_S
+    per_corner = bool(timing.corner_s2c)
 
     def body() -> None:
         try:
@@ -425,6 +430,8 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
                 produced(out)
             if core.stepped:
                 timing.record_command(core.newest_input_timestamp_s, cmd_sent_s)
+                if per_corner:
+                    timing.record_corner_commands(inputs, cmd_sent_s)
                 for i in n_inputs:
                     timing.record_input_age(i, int((now_s - inputs[i].timestamp_s) * ns))
         except Exception:  # never out of the loop: SAFE, counted, zero speed

@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import math
 from array import array
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -226,6 +226,27 @@ class CycleTiming:
         self._trace_deadline = array(TRACE_TYPECODE, bytes(array(TRACE_TYPECODE).itemsize * self._trace_n))
         self._trace_wake = array(TRACE_TYPECODE, bytes(array(TRACE_TYPECODE).itemsize * self._trace_n))
         self._trace_s2c = array(TRACE_TYPECODE, [TRACE_NONE]) * self._trace_n
+        self.corner_s2c: tuple[tuple[str, tuple[int, ...], Histogram], ...] = ()
+        self._corner_last_s: list[float] = []
+
+    def track_corners(self, corner_inputs: Mapping[str, Sequence[int]]) -> None:
+        """Also count sensor-to-command per corner: from the newest frame of the corner's inputs
+        (indices into the inputs) to the command, once per sample of that corner (a vehicle's
+        command frame carries every corner's command, so each corner's latency is its own)."""
+        full = (self.config.bin_us, self.config.histogram_max_us)
+        self.corner_s2c = tuple((name, tuple(idx), Histogram(f"sensor_to_command_us.{name}", *full))
+                                for name, idx in corner_inputs.items())
+        self._corner_last_s = [-math.inf] * len(self.corner_s2c)
+
+    def record_corner_commands(self, inputs: Sequence[Any], sent_s: float) -> None:
+        """Per tracked corner: its newest input timestamp (``inputs[i].timestamp_s``) to ``sent_s``,
+        if that sample has no command yet."""
+        last = self._corner_last_s
+        for k, (_, idx, hist) in enumerate(self.corner_s2c):
+            newest = max(inputs[i].timestamp_s for i in idx)
+            if newest > last[k] and math.isfinite(newest):
+                last[k] = newest
+                hist.record_ns(int((sent_s - newest) * NS_PER_S))
 
     def record_wake(self, lateness_ns: int) -> None:
         """Wake-up time minus the absolute deadline it waited for."""
@@ -308,6 +329,8 @@ class CycleTiming:
             "overruns": self.overruns,
             "skipped": self.skipped,
             "reused_input_cycles": self.reused_input_cycles,
+            **({"sensor_to_command_us_per_corner": {name: pick(h) for name, _, h in self.corner_s2c}}
+               if self.corner_s2c else {}),
         }
 
     def trace(self) -> dict[str, list[int]]:
@@ -320,7 +343,7 @@ class CycleTiming:
 
     def to_json(self) -> dict[str, Any]:
         """Everything: the summary plus every full histogram (and the trace, if kept)."""
-        hists = (self.wake_late, self.compute, self.sensor_to_cmd, *self.input_age)
+        hists = (self.wake_late, self.compute, self.sensor_to_cmd, *self.input_age, *(h for *_, h in self.corner_s2c))
         out = {**self.summary(), "histograms": {h.name: h.to_json() for h in hists}}
         if self._trace_n:
             out["trace"] = self.trace()

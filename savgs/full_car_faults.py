@@ -9,10 +9,13 @@ excursions (max |pitch| and |roll| angle, roll acceleration RMS and peak), the c
 (CM and pitch acceleration RMS; SAVGS / passive), the cycles each corner spent in SAFE, and
 which policy is safest by the rule below.
 
-Safest: the smallest worst body-angle excursion (max of |pitch| and |roll| angle over both
-roads, relative to the run without a fault, so a policy that rolls the car on one road is not
-hidden by the other), ties (within ``ANGLE_TIE_DEG``) broken by the larger CM-acceleration RMS
-ratio margin. ``python -m savgs.full_car_faults [--duration-road-b S] [--out FILE]`` prints the
+Safest: the smallest worst body-angle excursion beyond the passive car's (max |pitch| and |roll|
+angle over both roads, each minus the passive car's on that road): the fallback every policy
+falls back to is the passive car (paper §1: a held SL is the passive suspension), so what a
+policy must not add is attitude the car without SAVGS would not have; ties (within
+``ANGLE_TIE_DEG``) go to the larger CM-acceleration RMS margin (1 − SAVGS/passive, summed over
+the roads). The score against the run without a fault (what each policy gives up of the active
+car) is reported beside it. ``python -m savgs.full_car_faults [--duration-road-b S] [--out FILE]`` prints the
 JSON (and writes it atomically with ``--out``).
 """
 
@@ -63,19 +66,23 @@ def compare(kind: str = "silent", road_b_s: float = DEFAULT_ROAD_B_S) -> dict[st
     return out
 
 
+def _worst_extra(roads: dict[str, Any], domain: str, reference: str) -> float:
+    worst = 0.0
+    for road in roads.values():
+        runs = road["runs"]
+        for key in ("pitch_angle_max_deg", "roll_angle_max_deg"):
+            worst = max(worst, runs[domain][key] - runs[reference][key])
+    return worst
+
+
 def safest(roads: dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    """The policy with the smallest worst angle excursion above the no-fault run (module rule)."""
-    score = {}
-    for domain in DOMAINS:
-        worst = 0.0
-        margin = 0.0
-        for road in roads.values():
-            runs = road["runs"]
-            for key in ("pitch_angle_max_deg", "roll_angle_max_deg"):
-                worst = max(worst, runs[domain][key] - runs["no_fault"][key])
-            margin += 1.0 - runs[domain]["cm_acc_rms_ratio"]
-        score[domain] = {"worst_extra_angle_deg": worst, "cm_acc_rms_margin": margin}
-    best = min(DOMAINS, key=lambda d: (round(score[d]["worst_extra_angle_deg"] / ANGLE_TIE_DEG),
+    """The policy with the smallest worst angle excursion beyond the passive car (module rule)."""
+    score = {d: {"worst_angle_beyond_passive_deg": _worst_extra(roads, d, "passive"),
+                 "worst_angle_beyond_no_fault_deg": _worst_extra(roads, d, "no_fault"),
+                 "roll_acc_peak_max": max(r["runs"][d]["roll_acc_peak"] for r in roads.values()),
+                 "cm_acc_rms_margin": sum(1.0 - r["runs"][d]["cm_acc_rms_ratio"] for r in roads.values())}
+             for d in DOMAINS}
+    best = min(DOMAINS, key=lambda d: (round(score[d]["worst_angle_beyond_passive_deg"] / ANGLE_TIE_DEG),
                                        -score[d]["cm_acc_rms_margin"]))
     return best, score
 

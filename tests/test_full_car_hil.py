@@ -5,7 +5,8 @@ checked afterwards, per corner.
 
 Faults: the simulator killed and restarted; one corner's sensor node silent; one corner's CRC
 broken. The checks read the daemon's own consumption-order log (``daemon --record``: every command
-it sent, every frame it drained), not the bus recorder's, which loses frames on a loaded machine. "SAFE within 10 ms" is checked as a number of daemon cycles (one SAVGS_CMD per cycle),
+it sent, every frame it drained), not the bus recorder's, which loses frames on a loaded machine.
+"SAFE within 10 ms" is checked as a number of daemon cycles (one SAVGS_CMD per cycle),
 never against the wall clock; recovery as at least 90 % of the debounce in commands.
 """
 

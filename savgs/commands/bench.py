@@ -55,6 +55,9 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), metavar="PATH", help="daemon YAML")
     t.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), metavar="PATH", help="simulator node YAML")
     t.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), metavar="PATH", help="bus YAML")
+    t.add_argument("--vehicle", choices=("quarter", "full"), default="quarter",
+                   help="quarter: the rear corner on classic CAN; full: four corners in one daemon on the CAN FD "
+                   "network (configs left at the quarter car's defaults become sim_full/daemon_full/bus_full.yaml)")
     t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     t.add_argument("--json", action="store_true", help="one JSON object on stdout")
     t.set_defaults(func=run)
@@ -74,6 +77,8 @@ def print_table(r: dict[str, Any]) -> None:
     print(f"{'misses > 500 us per million':28s}{r['miss_per_million']:>28.0f}{b['miss_per_million']:>28.0f}")
     print(f"{'cpu % of a core':28s}{r['cpu_percent']:>28.1f}{b['cpu_percent']:>28.1f}")
     print(f"{'sensor-to-command us':28s}{_fmt(r['sensor_to_command_us']):>28s}")
+    for name, v in r.get("sensor_to_command_us_per_corner", {}).items():
+        print(f"{'  corner ' + name:28s}{_fmt(v):>28s}")
     ratio = r["ratio_p99"]
     print(f"ratio p99 {ratio:.2f}" if ratio is not None else "ratio p99 -")
     for name, v in r["acceptance"].items():
@@ -82,11 +87,21 @@ def print_table(r: dict[str, Any]) -> None:
     print(f"bench wall time {r['bench']['wall_s']:.0f} s; files in {r['bench']['files_dir']}/..")
 
 
+def _config(given: str, quarter: Path, full_name: str, full_car: bool) -> Path:
+    from common.paths import config_file
+
+    return config_file(full_name) if full_car and Path(given) == Path(quarter) else Path(given)
+
+
 def run(args: argparse.Namespace) -> int:
+    full = args.vehicle == "full"
     req = BenchRequest(rate_hz=args.rate_hz, duration_s=args.duration, load=args.load, out_dir=Path(args.out),
                        wait=args.wait, rt_priority=args.rt_priority, phase_us=args.phase_us,
-                       free_running=args.free_running, bus=args.bus, daemon_config=Path(args.daemon_config),
-                       sim_config=Path(args.sim_config), bus_config=Path(args.bus_config), plots=not args.no_plots)
+                       free_running=args.free_running, bus=args.bus,
+                       daemon_config=_config(args.daemon_config, DEFAULT_DAEMON_CONFIG, "daemon_full.yaml", full),
+                       sim_config=_config(args.sim_config, DEFAULT_SIM_CONFIG, "sim_full.yaml", full),
+                       bus_config=_config(args.bus_config, DEFAULT_BUS_CONFIG, "bus_full.yaml", full),
+                       plots=not args.no_plots, full_car=full)
     try:
         report = run_bench(req)
     except BenchError as exc:

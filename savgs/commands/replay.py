@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from common.atomic import write_text
-from dbc.codec import DEFAULT_DBC_PATH, load_codec
+from daemon.main import load_daemon_config, load_network
 from savgs.cli import UserError, emit_json
 from savgs.paths import DEFAULT_BUS_CONFIG, DEFAULT_DAEMON_CONFIG, DEFAULT_FIRMWARE_CONFIG, DEFAULT_VEHICLE_CONFIG
 from savgs.replay import DEFAULT_TOL, DEFAULT_WINDOW_S, HIL_CYCLE_LATENCY_S, ReplayError, diff_text, session
@@ -87,7 +87,7 @@ def replay_request(args: argparse.Namespace) -> ReplayRequest:
 
 def run(args: argparse.Namespace) -> int:
     req = replay_request(args)
-    codec = load_codec(DEFAULT_DBC_PATH)
+    codec = load_network(load_daemon_config(req.daemon_config))[0]   # the contract the daemon ran with
     try:
         if args.mode == "play":
             rep = session.play(req, codec)

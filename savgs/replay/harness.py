@@ -33,7 +33,6 @@ from daemon.corner import ControlLaw
 from daemon.ecu import EcuConfig, EcuCore
 from dbc.codec import Codec, Decoded
 from dbc.contract import Network
-from dbc.e2e import PROFILE2
 from savgs.replay.contract import CMD_FRAME, SHIPPED_NETWORK, STATUS_FRAME
 from savgs.replay.log import RecordedLog
 from savgs.replay.plan import CyclePlan, CycleSlot, Decision
@@ -75,7 +74,8 @@ class Harness:
     """One log, its plan and setup, and the law to replay with: cores, drains and comparisons."""
 
     def __init__(self, log: RecordedLog, plan: CyclePlan, codec: Codec, setup: ReplaySetup,
-                 make_law: Callable[[], ControlLaw], rx_indices: Sequence[int] | None = None) -> None:
+                 make_law: Callable[[], ControlLaw | Mapping[str, ControlLaw]],
+                 rx_indices: Sequence[int] | None = None) -> None:
         self.log, self.plan, self.codec, self.setup = log, plan, codec, setup
         self.make_law = make_law
         own = {codec.frames[CMD_FRAME].frame_id, codec.frames[STATUS_FRAME].frame_id}
@@ -89,11 +89,12 @@ class Harness:
         self.recorded: dict[int, Decoded] = {}       # log index -> decoded recorded frame (the recent ones)
 
     def new_core(self) -> EcuCore:
-        """A fresh ECU core with a fresh control law (the same law object on every corner of the network)."""
+        """A fresh ECU core with fresh control laws: ``make_law()`` gives one law per corner name
+        (a vehicle), or one law for the network's only corner."""
         s = self.setup
         law = self.make_law()
-        return EcuCore(s.ecu, self.codec, s.network, {c.name: law for c in s.network.corners}, rate_hz=s.rate_hz,
-                       exo_angle_deg=s.exo_angle_deg)
+        laws = law if isinstance(law, Mapping) else {c.name: law for c in s.network.corners}
+        return EcuCore(s.ecu, self.codec, s.network, laws, rate_hz=s.rate_hz, exo_angle_deg=s.exo_angle_deg)
 
     def snapshot(self, core: EcuCore) -> EcuCore:
         """An independent copy of ``core`` (the codec shared)."""
@@ -113,7 +114,7 @@ class Harness:
         """(signal, recorded, replayed) of every compared signal of ``replayed`` out of tolerance
         with the recorded frame at log ``index``; decoded only if the payloads differ."""
         recorded_msg = self.log.messages[index]
-        if PROFILE2.same_but_e2e(replayed.data, recorded_msg.data):
+        if self.codec.frame(frame).e2e.same_but_e2e(replayed.data, recorded_msg.data):
             return []
         recorded = self.recorded.get(index)
         if recorded is None:

@@ -13,8 +13,8 @@ import contextlib
 import gc
 import math
 from collections import Counter
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from itertools import accumulate
 from pathlib import Path
 from typing import Any
@@ -23,7 +23,8 @@ import can
 
 from dbc import logs as dbc_logs
 from dbc.codec import Codec
-from savgs.replay.contract import SENSOR_FRAMES
+from dbc.e2e import COUNTER_MODULO, message_counter
+from savgs.replay.contract import CMD_FRAME, STATUS_FRAME
 
 SUPPORTED_SUFFIXES = dbc_logs.LOG_SUFFIXES
 TEXT_SUFFIXES = (".log", ".asc")
@@ -59,6 +60,20 @@ class RecordedLog:
     position_kind: str                  # "line" or "frame"
     names: tuple[str | None, ...]       # DBC frame name by ID and DLC (None: not of the contract)
     arrival_s: tuple[float, ...]        # running maximum of the timestamps (rule 1)
+    # per contract frame: (CAN FD, E2E counter modulo), from the DBC the log was read against
+    formats: Mapping[str, tuple[bool, int]] = field(default_factory=dict)
+
+    def counter(self, index: int) -> int | None:
+        """The E2E alive counter of frame ``index`` as its contract frame carries it (None: not a
+        contract frame, or of the other CAN format, or of another length)."""
+        name = self.names[index]
+        if name is None:
+            return None
+        return message_counter(self.messages[index], fd_contract=self.formats.get(name, (False, 0))[0])
+
+    def modulo(self, name: str) -> int:
+        """The alive counter's modulo of contract frame ``name`` (16 for profile 2, 256 for 5)."""
+        return self.formats[name][1] if name in self.formats else COUNTER_MODULO
 
     @property
     def start_s(self) -> float:
@@ -130,10 +145,13 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
         first = messages[0]
         raise ReplayError(f"{p}: log from another DBC: none of its {len(messages)} frames matches {codec.source} "
                           f"by ID and DLC ({kind} {positions[0]}: ID 0x{first.arbitration_id:X} DLC {first.dlc})")
-    if not any(n in SENSOR_FRAMES for n in names):
-        raise ReplayError(f"{p}: no sensor frames ({', '.join(SENSOR_FRAMES)}) in its {len(messages)} frames "
+    outputs = (CMD_FRAME, STATUS_FRAME)   # the ECU's frames; every other contract frame is an input
+    if not any(n is not None and n not in outputs for n in names):
+        inputs = [n for n in codec.frames if n not in outputs]
+        raise ReplayError(f"{p}: no sensor frames ({', '.join(inputs)}) in its {len(messages)} frames "
                           f"({kind}s {positions[0]}-{positions[-1]}): nothing to replay")
-    return RecordedLog(p, tuple(messages), positions, kind, names, tuple(accumulate(timestamps, max)))
+    formats = {name: (spec.fd, spec.e2e.counter_modulo) for name, spec in codec.frames.items()}
+    return RecordedLog(p, tuple(messages), positions, kind, names, tuple(accumulate(timestamps, max)), formats)
 
 
 def _frame_names(messages: Sequence[can.Message], codec: Codec) -> tuple[str | None, ...]:

@@ -30,7 +30,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 
-from dbc.e2e import lost_between, message_counter
+from dbc.e2e import lost_between
 from savgs.replay.contract import CMD_FRAME, STATUS_FRAME
 from savgs.replay.log import RecordedLog, ReplayError
 
@@ -81,10 +81,10 @@ def plan_cycles(log: RecordedLog, rate_hz: float, status_period_cycles: int) -> 
     lost_total = 0
     prev_counter = None
     for i in cmd_idx:
-        counter = message_counter(log.messages[i])
+        counter = log.counter(i)
         t = log.arrival_s[i]
         if prev_counter is not None and counter is not None:
-            lost = lost_between(prev_counter, counter)
+            lost = lost_between(prev_counter, counter, log.modulo(CMD_FRAME))
             if lost:
                 t_prev = times[-1][0]
                 times.extend((t_prev + (t - t_prev) * (j + 1) / (lost + 1), None) for j in range(lost))

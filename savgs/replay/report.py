@@ -16,7 +16,7 @@ from typing import Any
 
 from daemon.state import State
 from dbc.codec import Codec
-from dbc.e2e import lost_between, message_counter
+from dbc.e2e import lost_between
 from savgs.replay.contract import BODY_ACC, CMD_FRAME, SHIPPED_NETWORK, STATUS_FRAME
 from savgs.replay.lockstep import LockstepResult
 from savgs.replay.log import RecordedLog
@@ -69,14 +69,14 @@ def recorder_gaps(log: RecordedLog, consumption_order: bool = False) -> dict[str
     last: dict[str, int] = {}
     gaps: dict[str, int] = {}
     first: dict[str, float] = {}
-    for msg, name in zip(log.messages, log.names, strict=True):
+    for i, (msg, name) in enumerate(zip(log.messages, log.names, strict=True)):
         if name is None or (consumption_order and msg.is_rx == (name in (CMD_FRAME, STATUS_FRAME))):
             continue
-        counter = message_counter(msg)
+        counter = log.counter(i)
         if counter is None:
             continue
         prev = last.get(name)
-        if prev is not None and (lost := lost_between(prev, counter)):
+        if prev is not None and (lost := lost_between(prev, counter, log.modulo(name))):
             gaps[name] = gaps.get(name, 0) + lost
             first.setdefault(name, msg.timestamp - log.start_s)
         last[name] = counter

@@ -40,7 +40,7 @@ from savgs.paths import (
     DEFAULT_VEHICLE_CONFIG,
 )
 from savgs.record import HIL_RECORD_NAME
-from savgs.replay.contract import CMD_FRAME, SENSOR_FRAMES, SHIPPED_NETWORK
+from savgs.replay.contract import CMD_FRAME, SENSOR_FRAMES
 from savgs.replay.harness import DEFAULT_TOL, DEFAULT_WINDOW_S, HIL_CYCLE_LATENCY_S, ReplaySetup
 from savgs.replay.lockstep import LockstepResult, lockstep
 from savgs.replay.log import RecordedLog, read_log
@@ -85,7 +85,7 @@ def exo_angle_deg(req: ReplayRequest, meta: dict | None, log: RecordedLog, codec
     first = next((m for m, n in zip(log.messages, log.names, strict=True) if n == CMD_FRAME), None)
     if first is None:
         return cfg.ecu.command.exo_angle_deg
-    angle = SHIPPED_NETWORK.corners[0].command["sl_angle_cmd_rad"].signal
+    angle = load_network(cfg)[1].corners[0].command["sl_angle_cmd_rad"].signal
     recorded = codec.decode(first).signals[angle]
     scale = codec.database.get_message_by_name(CMD_FRAME).get_signal_by_name(angle).scale
     configured = math.radians(cfg.ecu.command.exo_angle_deg)
@@ -108,13 +108,14 @@ def replay_setup(req: ReplayRequest, meta: dict | None, log: RecordedLog, codec:
         raise UserError(f"--tol must be a finite number > 0, got {req.tol}")
     return ReplaySetup(cfg.ecu, cfg.rate_hz, cfg.max_frames_per_cycle, exo_angle_deg(req, meta, log, codec, cfg),
                        own_frames_received=own, tol=req.tol, resolve=req.evidence,
-                       cycle_latency_s=latency, window_s=req.window_s)
+                       cycle_latency_s=latency, window_s=req.window_s, network=load_network(cfg)[1])
 
 
-def daemon_law(cfg: DaemonConfig, source: str) -> ControlLaw:
-    """The single corner's law as the daemon builds it (the replayed logs are of one corner)."""
+def daemon_law(cfg: DaemonConfig, source: str) -> ControlLaw | dict[str, ControlLaw]:
+    """The laws as the daemon builds them: the single corner's law, or one per corner of a vehicle."""
     _, network = load_network(cfg)
-    return next(iter(make_control_laws(cfg, network, source).values()))
+    laws = make_control_laws(cfg, network, source)
+    return laws if len(laws) > 1 else next(iter(laws.values()))
 
 
 def other_law(req: ReplayRequest, cfg: DaemonConfig) -> Callable[[], ControlLaw]:
@@ -192,7 +193,7 @@ def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
             raise UserError(str(exc)) from None
         first = [make_law_default]
 
-        def make_law() -> ControlLaw:
+        def make_law() -> ControlLaw | dict[str, ControlLaw]:
             return first.pop() if first else daemon_law(cfg, str(req.daemon_config))
 
         result = lockstep(log, codec, setup, make_law, **order)

@@ -26,6 +26,7 @@ from typing import Any
 from common.atomic import write_text
 from daemon.timing import P99
 from dbc.busload import LOAD_LIMIT
+from firmware_model.full_car import load_full_car
 from savgs.bench.timing.baseline import CYCLICTEST_GRACE_S, cyclictest_command, ensure_cyclictest, run_cyclictest
 from savgs.bench.timing.environment import cpu_load, pm_qos_zero_latency, sigterm_as_interrupt
 from savgs.bench.timing.rate_files import RateFiles, prepare_rate_files
@@ -53,11 +54,28 @@ TIMELINE_PLOT = "latency_over_time.png"
 
 def _hil_request(req: BenchRequest, files: RateFiles, workdir: Path) -> HilRequest:
     scenario = load_scenario(load_sim_config(files.sim_yaml).files.scenarios, SCENARIO)
+    law_args = full_car_law_args(load_sim_config(files.sim_yaml).files.full_car) if req.full_car else None
     return HilRequest(scenario=SCENARIO, duration_s=req.duration_s, bus=req.bus,
                       exo_angle_deg=scenario.spec.theta_e_offset_deg, artifact_path=str(files.artifact),
                       controller_config=str(files.controller_yaml), vehicle_path=str(req.vehicle), corner=CORNER,
                       sim_config=str(files.sim_yaml), daemon_config=str(files.daemon_yaml),
-                      bus_config=str(req.bus_config), workdir=workdir)
+                      bus_config=str(req.bus_config), workdir=workdir, law_args=law_args)
+
+
+def full_car_law_args(full_car_yaml: str) -> dict[str, Any]:
+    """The four-corner daemon's law arguments: each axle's configured artifact (built when
+    missing or stale, as ``savgs simulate --vehicle full`` does), the car's vehicle and weights."""
+    from savgs.controller_source import obtain_controller
+
+    car = load_full_car(full_car_yaml)
+    artifacts = {}
+    for axle, a in car.params.axles.items():
+        obtain_controller(None, config_path=car.config_path(a.controller_config), vehicle_path=car.vehicle_path,
+                          corner_name=axle)
+        artifacts[axle] = str(Path(a.controller_artifact).resolve())
+    rear = car.params.axles["rear"]
+    return {"vehicle": str(Path(car.vehicle_path).resolve()), "artifacts": artifacts,
+            "controller_config": str(car.config_path(rear.controller_config).resolve())}
 
 
 def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:

@@ -19,7 +19,7 @@ from pathlib import Path
 import yaml
 
 from common.atomic import write_text
-from common.config import ConfigError
+from common.config import ConfigError, read_yaml
 from dbc.codec import load_codec
 from dbc.contract import control_rate_hz, load_contract, network_dbc_path, write_dbc_at_period
 from firmware_model.artifact import controller_config_hash, load_artifact, write_artifact
@@ -59,7 +59,7 @@ def prepare_rate_files(req: BenchRequest, plan: Plan, dest: Path, log: Log = std
     base_cycle_s = _fast_cycle_s(src_dbc)
     other_rate = not math.isclose(base_cycle_s, period_s, rel_tol=PERIOD_RTOL)
     daemon_data = json.loads(json.dumps(plan.daemon_data))      # deep copy
-    sim_data = yaml.safe_load(Path(req.sim_config).read_text())
+    sim_data = read_yaml(req.sim_config)   # a merge patch (sim_full.yaml) resolved against its base
     sim_data["files"] = {k: str(v) for k, v in dataclasses.asdict(sim_cfg.files).items()}   # absolute
     dbc_path: Path | None = None
     if other_rate:
@@ -81,8 +81,8 @@ def prepare_rate_files(req: BenchRequest, plan: Plan, dest: Path, log: Log = std
 
 def _controller_for_rate(req: BenchRequest, dest: Path, log: Log) -> tuple[Path, Path]:
     """The controller YAML and a current artifact discretised at ``req.rate_hz``."""
-    if req.artifact is not None:
-        return Path(req.controller_config), Path(req.artifact)
+    if req.artifact is not None or req.full_car:   # the full car: one artifact per axle (measurement)
+        return Path(req.controller_config), Path(req.artifact or DEFAULT_ARTIFACT)
     controller_yaml = Path(req.controller_config)
     if math.isclose(control_rate_hz(*load_contract()), req.rate_hz, rel_tol=PERIOD_RTOL):
         obtain_controller(None, config_path=str(controller_yaml), vehicle_path=str(req.vehicle), corner_name=CORNER)

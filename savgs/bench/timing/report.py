@@ -26,6 +26,7 @@ WAKE_P99_RATIO_MAX = 1.5           # daemon wake-lateness p99 <= 1.5 x cyclictes
 MISS_RATIO_MAX = 2.0               # misses > 500 us per million <= 2 x cyclictest's
 SENSOR_TO_CMD_P99_MAX_US = 300.0
 CPU_PERCENT_MAX = 25.0             # of one core
+CPU_PERCENT_MAX_FULL_CAR = 35.0    # of one core: four corners in one daemon cycle (issue 12)
 
 
 def _pick(stats: dict[str, Any]) -> dict[str, float]:
@@ -45,14 +46,18 @@ def acceptance(report: dict[str, Any]) -> dict[str, Any]:
     base = report["baseline"]
     wake_limit = WAKE_P99_RATIO_MAX * base["wake_late_us"]["p99"]
     miss_limit = MISS_RATIO_MAX * base["miss_per_million"]
+    corners = report.get("sensor_to_command_us_per_corner")   # the full car: the worst corner counts
+    s2c_p99 = max(c["p99"] for c in corners.values()) if corners else report["sensor_to_command_us"]["p99"]
+    per_corner = ", worst corner (its newest frame to its command)" if corners else ""
+    cpu_max = CPU_PERCENT_MAX_FULL_CAR if corners else CPU_PERCENT_MAX
     return {
         "wake_late_p99_us": _verdict(report["wake_late_us"]["p99"], wake_limit,
                                      what=f"<= {WAKE_P99_RATIO_MAX:g} x cyclictest p99"),
         "miss_per_million": _verdict(report["miss_per_million"], miss_limit,
                                      what=f"<= {MISS_RATIO_MAX:g} x cyclictest's"),
-        "sensor_to_command_p99_us": _verdict(report["sensor_to_command_us"]["p99"], SENSOR_TO_CMD_P99_MAX_US,
-                                             what=f"<= {SENSOR_TO_CMD_P99_MAX_US:g} us"),
-        "cpu_percent": _verdict(report["cpu_percent"], CPU_PERCENT_MAX, what=f"<= {CPU_PERCENT_MAX:g} % of a core"),
+        "sensor_to_command_p99_us": _verdict(s2c_p99, SENSOR_TO_CMD_P99_MAX_US,
+                                             what=f"<= {SENSOR_TO_CMD_P99_MAX_US:g} us" + per_corner),
+        "cpu_percent": _verdict(report["cpu_percent"], cpu_max, what=f"<= {cpu_max:g} % of a core"),
     }
 
 
@@ -80,6 +85,8 @@ def build_report(req: BenchRequest, plan: Plan, files: RateFiles, ct_cmd: list[s
         "baseline": baseline,
         "ratio_p99": _ratio(timing["wake_late_us"]["p99"], ct_stats["p99"]),
     }
+    if "sensor_to_command_us_per_corner" in timing:
+        report["sensor_to_command_us_per_corner"] = timing["sensor_to_command_us_per_corner"]
     report["ratio_miss_per_million"] = _ratio(report["miss_per_million"], baseline["miss_per_million"])
     report["acceptance"] = acceptance(report)
     s2c_trace = [v for v in daemon_timing.get("trace", {}).get("sensor_to_command_ns", []) if v != TRACE_NONE]

@@ -21,11 +21,12 @@ from typing import Any
 
 import yaml
 
+from common.config import read_yaml
 from daemon.main import DaemonConfig, DaemonError, check_bus_load, check_phase, load_daemon_config
 from daemon.scheduler import SchedulerError, make_waiter
 from dbc.bus import load_bus_config as load_daemon_bus_config
 from dbc.codec import load_codec
-from dbc.contract import network_dbc_path
+from dbc.contract import control_rate_hz, load_contract, network_dbc_path
 from savgs.paths import (
     DEFAULT_BUS_CONFIG,
     DEFAULT_CONTROLLER_CONFIG,
@@ -80,6 +81,7 @@ class BenchRequest:
     vehicle: Path = DEFAULT_VEHICLE_CONFIG
     artifact: Path | None = None          # a current controller artifact at rate_hz; None: found/synthesised
     plots: bool = True
+    full_car: bool = False                # the four-corner car on the CAN FD network (daemon/sim/bus configs: full)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,7 +117,12 @@ def preflight(req: BenchRequest) -> Plan:
         raise BenchError(f"--rate-hz must be a finite number > 0, got {req.rate_hz}")
     if not (math.isfinite(req.duration_s) and req.duration_s > 0):
         raise BenchError(f"--duration must be a finite number > 0 s, got {req.duration_s}")
-    data = yaml.safe_load(Path(req.daemon_config).read_text())
+    data = read_yaml(req.daemon_config)   # a merge patch (daemon_full.yaml) resolved against its base
+    if data.get("network") is not None:   # the run's copy lives elsewhere: the network by absolute path
+        data["network"] = str((Path(req.daemon_config).resolve().parent / data["network"]).resolve())
+    if req.full_car and not math.isclose(req.rate_hz, control_rate_hz(*load_contract(data["network"]))):
+        raise BenchError(f"--vehicle full runs at its DBC's control rate only (dbc/savgs_fd.dbc), "
+                         f"not {req.rate_hz:g} Hz")
     sched = data.setdefault("scheduler", {})
     if req.wait is not None:
         sched["wait"] = req.wait
