@@ -267,6 +267,9 @@ class HilRequest:
     # one artifact per axle); and an override of ecu.supervisor.fault_domain.
     law_args: dict[str, Any] | None = None
     fault_domain: str | None = None
+    # Extra start-up allowance on top of STARTUP_GRACE_S, s (the full car's plant compiles longer,
+    # and a restarted simulator compiles again).
+    extra_startup_s: float = 0.0
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
@@ -321,7 +324,8 @@ def run_hil(req: HilRequest) -> HilRun:
                    record_path=str(record_path) if record_path else None, bus_kwargs=kwargs,
                    kill_sim_at_s=req.kill_sim_at_s,
                    restart_sim_cmd=sim_cmd("sim_restart") if req.restart_sim_at_s is not None else None,
-                   restart_sim_at_s=req.restart_sim_at_s, timeout_s=req.duration_s * 3 + STARTUP_GRACE_S,
+                   restart_sim_at_s=req.restart_sim_at_s,
+                   timeout_s=req.duration_s * 3 + STARTUP_GRACE_S + req.extra_startup_s,
                    sim_frame_ids=_sensor_frame_ids(req.sim_config))
     status = launch(plan, isolated=bus == "isolated")
     inner = _read_json(work / "inner.json", "the inner orchestrator's status")

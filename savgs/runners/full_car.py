@@ -34,7 +34,7 @@ from dbc.contract import control_rate_hz
 from firmware_model.full_car import FullCarDesign, load_full_car
 from savgs import full_car_mil as fcm
 from savgs.errors import UserError
-from savgs.hil import HilError, HilRequest, run_hil
+from savgs.hil import STARTUP_GRACE_S, HilError, HilRequest, run_hil
 from savgs.sil import run_sil
 from sim_bridge import full_car_plant as fc
 from sim_bridge.actuator import load_actuator
@@ -50,6 +50,9 @@ FULL_LEVELS = ("sil", "hil")
 FAULT_KINDS = ("silent", "crc")
 CRC_FLIP_BYTE = 0      # the fault "crc" flips bit 0 of the first CRC byte (profile 5: bytes 0-1)
 RAD_TO_DEG = 180.0 / np.pi
+# The full car's simulator compiles four corners' plant (numba, ~5 s quiet, over a minute on this
+# loaded 2-core VM) and, after a kill, again: two more start-up allowances than the quarter car's.
+FULL_CAR_EXTRA_STARTUP_S = 2 * STARTUP_GRACE_S
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,7 +206,7 @@ def hil_request(req: FullLevelRequest, inputs: FullCarInputs, workdir: Path) -> 
                       vehicle_path=str(car.vehicle_path), corner="", sim_config=str(req.sim_config),
                       daemon_config=str(req.daemon_config), bus_config=str(req.bus_config), workdir=workdir,
                       seed=req.car.seed, limits=inputs.limits, record=req.record, law_args=law_args,
-                      fault_domain=req.fault_domain)
+                      fault_domain=req.fault_domain, extra_startup_s=FULL_CAR_EXTRA_STARTUP_S)
 
 
 def _run_hil(req: FullLevelRequest, car: FullCarDesign, inputs: FullCarInputs) -> tuple[fcm.FullCarRun, dict]:
