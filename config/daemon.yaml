@@ -73,7 +73,7 @@ ecu:
     recover_debounce_cycles: 100   # M: SAFE -> ACTIVE (controller reset) after M valid cycles (100 ms)
     init_debounce_cycles: 10    # I: INIT -> ACTIVE (controller reset) after I valid cycles at start-up (10 ms)
   supervisor:                   # daemon/supervisor.py: who holds its SL with a corner whose inputs are invalid
-    # corner | axle | vehicle. Measured (`python -m savgs.full_car_faults`: FL's corner frame silent from
+    # corner | axle | vehicle. Measured (`bench/bench_fault_policy.py`: FL's corner frame silent from
     # 1.8 s on the bump, from 5 s on 20 s of road B, SIL): worst body angle beyond the passive car's,
     # vehicle 0.06 deg, axle 0.15 deg (road B pitch 0.55 vs 0.39 deg passive), corner 0.32 deg (road B
     # roll 0.32 deg, roll acceleration peak 2.4 rad/s^2 against 0.13 under vehicle); comfort is the

@@ -15,18 +15,13 @@ falls back to is the passive car (paper §1: a held SL is the passive suspension
 policy must not add is attitude the car without SAVGS would not have; ties (within
 ``ANGLE_TIE_DEG``) go to the larger CM-acceleration RMS margin (1 − SAVGS/passive, summed over
 the roads). The score against the run without a fault (what each policy gives up of the active
-car) is reported beside it. ``python -m savgs.full_car_faults [--duration-road-b S] [--out FILE]`` prints the
-JSON (and writes it atomically with ``--out``).
+car) is reported beside it. ``bench/bench_fault_policy.py`` runs it and prints the JSON.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from typing import Any
 
-from common.atomic import write_text
 from daemon.main import load_daemon_config
 from savgs import full_car_mil as fcm
 from savgs.runners.full_car import CornerFault, FullLevelRequest, excursions, run_full
@@ -85,21 +80,3 @@ def safest(roads: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     best = min(DOMAINS, key=lambda d: (round(score[d]["worst_angle_beyond_passive_deg"] / ANGLE_TIE_DEG),
                                        -score[d]["cm_acc_rms_margin"]))
     return best, score
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kind", default="silent", choices=("silent", "crc"), help="the corner fault")
-    ap.add_argument("--duration-road-b", type=float, default=DEFAULT_ROAD_B_S, help="road B run length, s")
-    ap.add_argument("--out", help="also write the JSON here (atomic)")
-    args = ap.parse_args(argv)
-    report = compare(args.kind, args.duration_road_b)
-    text = json.dumps(report, indent=1)
-    if args.out:
-        write_text(args.out, text + "\n")
-    sys.stdout.write(text + "\n")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
