@@ -109,7 +109,7 @@ def _floor_s(log: RecordedLog, codec: Codec, cfg: DaemonConfig, setup: ReplaySet
 def _end_to_end(path: Path, firmware: str) -> tuple[float, dict[str, Any]]:
     """What ``savgs replay LOG --firmware F --json`` does after the interpreter's start-up, timed."""
     t0 = time.perf_counter()
-    report, _ = session.replay_lockstep(session.ReplayRequest(log=path, firmware=firmware), load_codec(), t0)
+    report, _ = session.replay_lockstep(session.ReplayRequest(log=path, firmware=firmware), load_codec(), started_s=t0)
     return time.perf_counter() - t0, report
 
 

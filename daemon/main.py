@@ -25,12 +25,17 @@ loop; then a final SAFE zero-speed command and a status frame are sent, and the 
 timing histograms and a run summary are written atomically.
 
 With ``record_path`` the daemon records what it consumed (openpilot's process replay): a
-python-can writer chosen by the suffix (candump ``.log``, ``.asc``, ``.blf``) gets, per
+python-can writer chosen by the suffix (candump ``.log``, ``.asc``, ``.blf``; ``.mf4`` is
+converted at exit from the text the loop wrote, ``dbc.logs``) gets, per
 cycle, every frame drained (oldest first, received: ``is_rx``) and then every frame the
 cycle produced (``is_rx`` False, stamped with the cycle's ``now_s``), the shutdown frames
 last; ``<log>.meta.json`` (``dbc.logs``) says so with ``consumption_order``. Lockstep replay of such a log
 needs no guessing: the input frames between two recorded commands are what that cycle
 drained, and the command's timestamp is its ``now_s`` (savgs/replay.py).
+
+Under a service supervisor (systemd ``Type=notify``, ``$NOTIFY_SOCKET``) the loop says READY=1
+after its first cycle, feeds the watchdog from completed cycles and says STOPPING=1 on the way
+out (daemon/service.py); without one nothing of it runs.
 
 ``firmware`` (python | c, daemon/firmware.py) picks the build the cycle runs: the control law's
 factory unless ``control_law.factory`` names one, and the codec (the C twin of the cantools
@@ -60,11 +65,13 @@ from common.clock import grid_deadline_ns, realtime_offset_ns
 from common.config import ConfigError, bounded, build, read_yaml
 from common.paths import config_file
 from common.rt import RealtimeConfig, RealtimeSetup, has_rt_priority, timer_slack_ns
+from common.sdnotify import NotifyError
 from common.signals import StopFlag, stop_on_signals
 from common.units import NS_PER_S, NS_PER_US, PERCENT, US_PER_S
 from daemon.ecu import ControlLaw, EcuConfig, EcuCore, check_ecu_wiring
 from daemon.firmware import Firmware, firmware_codec, law_factory
 from daemon.scheduler import Scheduler, SchedulerConfig, input_poll_s, make_waiter, sensor_period_start_s
+from daemon.service import DaemonService, ServiceConfig
 from daemon.timing import CycleTiming, TimingConfig
 from dbc.bus import DEFAULT_BUS_PATH, BusConfig, BusSetupError, bus_kwargs, load_bus_config, open_bus
 from dbc.busload import bus_load
@@ -110,6 +117,7 @@ class DaemonConfig:
     timing: TimingConfig
     paths: PathsConfig
     network: str | None = None    # the wire contract (dbc/contract.py); None: the shipped config/network.yaml
+    service: ServiceConfig = field(default_factory=ServiceConfig)   # under systemd (daemon/service.py)
     firmware: Firmware = "python"  # the build the ECU runs (daemon/firmware.py): python | c
 
     @property
@@ -185,7 +193,7 @@ def _build_law(factory: Callable[..., Any], spec: str, axle: str, config: Daemon
 
 def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: Any) -> float:
     """Worst-case bus load at ``rate_hz``; refuse a rate the bus cannot carry."""
-    load = bus_load(codec_database, bus_config.bitrate, config.rate_hz).load_worst_case
+    load = bus_load(codec_database, bus_config.bitrate, config.rate_hz, bus_config.data_bitrate).load_worst_case
     if load > FULL_LOAD:
         raise DaemonError(f"rate_hz {config.rate_hz:g} needs {load:.0%} of the {bus_config.bitrate} bit/s bus "
                           "(worst case): the bus cannot carry it; lower the rate or raise the bitrate")
@@ -218,9 +226,20 @@ def check_record_path(path: str | Path) -> Path:
     return Path(path)
 
 
-def _open_recorder(path: str | Path) -> FrameRecorder:
+def _open_service(config: DaemonConfig, bus_config: BusConfig) -> DaemonService:
+    """The supervisor link of this run (off without ``$NOTIFY_SOCKET``); a malformed environment is a
+    ``DaemonError``."""
+    bus = bus_kwargs(bus_config)
+    status = f"ECU cycling at {config.rate_hz:g} Hz on {bus['interface']} {bus.get('channel', '')}".rstrip()
     try:
-        return FrameRecorder(check_record_path(path))
+        return DaemonService.from_env(config.service, status)
+    except NotifyError as exc:
+        raise DaemonError(f"service supervisor: {exc}") from None
+
+
+def _open_recorder(path: str | Path, dbc_path: str | Path) -> FrameRecorder:
+    try:
+        return FrameRecorder(check_record_path(path), dbc_path)
     except LogFormatError as exc:
         raise DaemonError(f"--record {exc}") from None
 
@@ -273,7 +292,12 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, cycle_codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
-    recorder = _open_recorder(record_path) if record_path is not None else None
+    service = _open_service(config, bus_config)
+    if len(network.corners) > 1:   # a vehicle: each corner's own sensor-to-command latency too
+        ids = {c.name: {codec.frame(f).frame_id for f in c.input_frames} for c in network.corners}
+        timing.track_corners({name: [i for i, st in enumerate(core.validity.inputs) if st.frame_id in fids]
+                              for name, fids in ids.items()})
+    recorder = _open_recorder(record_path, dbc_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop
     signals.enter_context(stop_on_signals(stop))
@@ -284,6 +308,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     except Exception:
         rt.restore()
         signals.close()
+        service.close()
         if recorder is not None:
             recorder.close()
         raise
@@ -305,10 +330,12 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
-        scheduler.run(body, stop, end_ns, first_ns)
+        scheduler.run(body, stop, end_ns, first_ns, heartbeat=service.heartbeat)
         if not stop.requested:
             stop.request("duration reached")
     finally:
+        service.stopping(stop.reason)
+        service.close()
         elapsed_s = (time.monotonic_ns() - start_ns) / NS_PER_S
         cpu_s = time.process_time() - cpu_start_s
         if bus is not None:
@@ -346,6 +373,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "ecu": core.summary(),
         "timing": timing.summary(),
         "timing_histogram": config.paths.timing_histogram,
+        "service": service.summary(),
     }
     if recorder is not None:
         exo_deg = config.ecu.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg
@@ -392,6 +420,7 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     all_inputs = (1 << len(inputs)) - 1
     period_s, period_start = core.period_s, sensor_period_start_s
     ns = NS_PER_S
+    per_corner = bool(timing.corner_s2c)
 
     def body() -> None:
         try:
@@ -436,6 +465,8 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
                 produced(out)
             if core.stepped:
                 timing.record_command(core.newest_input_timestamp_s, cmd_sent_s)
+                if per_corner:
+                    timing.record_corner_commands(inputs, cmd_sent_s)
                 for i in n_inputs:
                     timing.record_input_age(i, int((now_s - inputs[i].timestamp_s) * ns))
         except Exception:  # never out of the loop: SAFE, counted, zero speed

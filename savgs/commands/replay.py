@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from common.atomic import write_text
-from dbc.codec import DEFAULT_DBC_PATH, load_codec
+from daemon.main import load_daemon_config, load_network
 from savgs.cli import UserError, emit_json
 from savgs.paths import DEFAULT_BUS_CONFIG, DEFAULT_DAEMON_CONFIG, DEFAULT_FIRMWARE_CONFIG, DEFAULT_VEHICLE_CONFIG
 from savgs.replay import DEFAULT_TOL, DEFAULT_WINDOW_S, HIL_CYCLE_LATENCY_S, ReplayError, diff_text, session
@@ -41,7 +41,7 @@ REPORT_NAME = "replay.json"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="replay a recorded log through the daemon and compare its commands",
                        description=__doc__.splitlines()[0])
-    p.add_argument("log", metavar="LOG", help="recorded log (.log candump, .asc, .blf)")
+    p.add_argument("log", metavar="LOG", help="recorded log (.log candump, .asc, .blf, .mf4)")
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime", "play"),
                    help="lockstep (default): through the ECU core on the log's clock, exit 1 on any mismatch; "
                    "realtime: the daemon on a real bus fed with the log, then checked in lockstep; "
@@ -96,7 +96,7 @@ def replay_request(args: argparse.Namespace) -> ReplayRequest:
 def run(args: argparse.Namespace) -> int:
     started_s = time.perf_counter()   # lockstep's realtime_factor counts from here (codec, log, law, replay)
     req = replay_request(args)
-    codec = load_codec(DEFAULT_DBC_PATH)
+    codec = load_network(load_daemon_config(req.daemon_config))[0]   # the contract the daemon ran with
     try:
         if args.mode == "play":
             rep = session.play(req, codec)
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         if args.mode == "realtime":
             report, result = session.replay_realtime(req, codec)
         else:
-            report, result = session.replay_lockstep(req, codec, started_s)
+            report, result = session.replay_lockstep(req, codec, started_s=started_s)
     except ReplayError as exc:
         raise UserError(str(exc)) from None
     if args.out is not None:

@@ -43,7 +43,7 @@ from savgs.paths import (
     DEFAULT_VEHICLE_CONFIG,
 )
 from savgs.record import HIL_RECORD_NAME
-from savgs.replay.contract import CMD_FRAME, SENSOR_FRAMES, SHIPPED_NETWORK
+from savgs.replay.contract import CMD_FRAME, SENSOR_FRAMES
 from savgs.replay.harness import DEFAULT_TOL, DEFAULT_WINDOW_S, HIL_CYCLE_LATENCY_S, ReplaySetup
 from savgs.replay.lockstep import LockstepResult, lockstep
 from savgs.replay.log import RecordedLog, read_log
@@ -111,7 +111,7 @@ def exo_angle_deg(req: ReplayRequest, meta: dict | None, log: RecordedLog, codec
     first = next((m for m, n in zip(log.messages, log.names, strict=True) if n == CMD_FRAME), None)
     if first is None:
         return cfg.ecu.command.exo_angle_deg
-    angle = SHIPPED_NETWORK.corners[0].command["sl_angle_cmd_rad"].signal
+    angle = load_network(cfg)[1].corners[0].command["sl_angle_cmd_rad"].signal
     recorded = codec.decode(first).signals[angle]
     scale = codec.database.get_message_by_name(CMD_FRAME).get_signal_by_name(angle).scale
     configured = math.radians(cfg.ecu.command.exo_angle_deg)
@@ -134,13 +134,14 @@ def replay_setup(req: ReplayRequest, meta: dict | None, log: RecordedLog, codec:
         raise UserError(f"--tol must be a finite number > 0, got {req.tol}")
     return ReplaySetup(cfg.ecu, cfg.rate_hz, cfg.max_frames_per_cycle, exo_angle_deg(req, meta, log, codec, cfg),
                        own_frames_received=own, tol=req.tol, resolve=req.evidence,
-                       cycle_latency_s=latency, window_s=req.window_s)
+                       cycle_latency_s=latency, window_s=req.window_s, network=load_network(cfg)[1])
 
 
-def daemon_law(cfg: DaemonConfig, source: str) -> ControlLaw:
-    """The single corner's law as the daemon builds it (the replayed logs are of one corner)."""
+def daemon_law(cfg: DaemonConfig, source: str) -> ControlLaw | dict[str, ControlLaw]:
+    """The laws as the daemon builds them: the single corner's law, or one per corner of a vehicle."""
     _, network = load_network(cfg)
-    return next(iter(make_control_laws(cfg, network, source).values()))
+    laws = make_control_laws(cfg, network, source)
+    return laws if len(laws) > 1 else next(iter(laws.values()))
 
 
 def other_law(req: ReplayRequest, cfg: DaemonConfig) -> Callable[[], FirmwareController]:
@@ -177,12 +178,14 @@ def recorded_law(meta: dict | None, req: ReplayRequest) -> Callable[[], Firmware
     return lambda: FirmwareController(art, design, params)
 
 
-def replay_lockstep(req: ReplayRequest, codec: Codec, started_s: float | None = None
-                    ) -> tuple[dict[str, Any], LockstepResult]:
-    """Lockstep replay of ``req.log``: the report object and the result. ``realtime_factor`` is the
-    log's duration over the wall time from ``started_s`` (``time.perf_counter``; default: this call)
-    to the finished report: configuration, codec, log reading, law construction and the replay."""
+def replay_lockstep(req: ReplayRequest, codec: Codec, law_wrapper: Callable[[ControlLaw], ControlLaw] | None = None,
+                    started_s: float | None = None) -> tuple[dict[str, Any], LockstepResult]:
+    """Lockstep replay of ``req.log``: the report object and the result. ``law_wrapper`` wraps the
+    law the compared replay runs (e.g. to observe its steps, ``savgs.mf4_export``). ``realtime_factor``
+    is the log's duration over the wall time from ``started_s`` (``time.perf_counter``; default: this
+    call) to the finished report: configuration, codec, log reading, law construction and the replay."""
     started_s = time.perf_counter() if started_s is None else started_s
+    wrap = law_wrapper or (lambda law: law)
     cfg = daemon_config(req)
     try:
         codec = ecu_codec(cfg, codec, str(req.daemon_config) if req.firmware is None else "--firmware")
@@ -209,7 +212,7 @@ def replay_lockstep(req: ReplayRequest, codec: Codec, started_s: float | None = 
         extra["controller"] = str(req.controller)
         extra["schedule"] = ("from the log's consumption order" if consumption else
                              "from the recorded controller's replay" if schedule else "default rule only")
-        result = lockstep(log, codec, setup, make_law, schedule, **order)
+        result = lockstep(log, codec, setup, lambda: wrap(make_law()), schedule, **order)
         before, after = recorded_metrics(log, codec), replay_metrics(result)
         extra["change"] = {
             "recorded": before, "replayed": after,
@@ -227,8 +230,8 @@ def replay_lockstep(req: ReplayRequest, codec: Codec, started_s: float | None = 
             raise UserError(str(exc)) from None
         first = [make_law_default]
 
-        def make_law() -> ControlLaw:
-            return first.pop() if first else daemon_law(cfg, str(req.daemon_config))
+        def make_law() -> ControlLaw | dict[str, ControlLaw]:
+            return wrap(first.pop() if first else daemon_law(cfg, str(req.daemon_config)))
 
         result = lockstep(log, codec, setup, make_law, **order)
         ctl = (meta or {}).get("controller") or {}
