@@ -270,6 +270,7 @@ class HilRequest:
     # Extra start-up allowance on top of STARTUP_GRACE_S, s (the full car's plant compiles longer,
     # and a restarted simulator compiles again).
     extra_startup_s: float = 0.0
+    firmware: str | None = None   # python | c: the daemon's firmware build (None: the daemon YAML's)
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
@@ -298,6 +299,8 @@ def run_hil(req: HilRequest) -> HilRun:
         "controller_config": str(Path(req.controller_config).resolve())}
     if req.fault_domain is not None:
         daemon_data["ecu"]["supervisor"]["fault_domain"] = req.fault_domain
+    if req.firmware is not None:
+        daemon_data["firmware"] = req.firmware
     daemon_data["paths"] = {"timing_histogram": str(work / "daemon_timing.json"),
                             "summary": str(work / "daemon_summary.json")}
     daemon_yaml = work / "daemon.yaml"

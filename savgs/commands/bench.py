@@ -55,6 +55,9 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), metavar="PATH", help="daemon YAML")
     t.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), metavar="PATH", help="simulator node YAML")
     t.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), metavar="PATH", help="bus YAML")
+    t.add_argument("--firmware", choices=("python", "c"),
+                   help="firmware build measured (default: the daemon YAML's); the other one runs right after "
+                   "for the same-run comparison (firmware_comparison: CPU and compute time of both)")
     t.add_argument("--vehicle", choices=("quarter", "full"), default="quarter",
                    help="quarter: the rear corner on classic CAN; full: four corners in one daemon on the CAN FD "
                    "network (configs left at the quarter car's defaults become sim_full/daemon_full/bus_full.yaml)")
@@ -84,6 +87,11 @@ def print_table(r: dict[str, Any]) -> None:
     for name, v in r["acceptance"].items():
         print(f"  {name:26s} {v['value']:10.1f}  limit {v['limit']:10.1f} ({v['what']}): "
               f"{'PASS' if v['pass'] else 'FAIL'}")
+    fc = r.get("firmware_comparison", {})
+    if "python" in fc and "c" in fc:
+        print(f"firmware {r['firmware']}; daemon cpu % python {fc['python']['cpu_percent']:.1f}, "
+              f"c {fc['c']['cpu_percent']:.1f}; compute p50 us python {fc['python']['compute_us']['p50']:.0f}, "
+              f"c {fc['c']['compute_us']['p50']:.0f} ({fc['order']})")
     print(f"bench wall time {r['bench']['wall_s']:.0f} s; files in {r['bench']['files_dir']}/..")
 
 
@@ -101,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
                        daemon_config=_config(args.daemon_config, DEFAULT_DAEMON_CONFIG, "daemon_full.yaml", full),
                        sim_config=_config(args.sim_config, DEFAULT_SIM_CONFIG, "sim_full.yaml", full),
                        bus_config=_config(args.bus_config, DEFAULT_BUS_CONFIG, "bus_full.yaml", full),
-                       plots=not args.no_plots, full_car=full)
+                       plots=not args.no_plots, full_car=full,
+                       firmware=args.firmware)
     try:
         report = run_bench(req)
     except BenchError as exc:
