@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from common.config import ConfigError, load_yaml
+from common.paths import portable_path
 from dbc.contract import control_rate_hz, load_contract
 from firmware_model.artifact import ControllerArtifact, controller_config_hash
 from firmware_model.discretise import DiscretisationConfig, discretise_controller, load_discretisation
@@ -71,7 +72,7 @@ def synthesise_artifact(config_path: str | Path, vehicle_path: str | Path, corne
         discrete=disc.system, continuous=design.controller, rate_hz=dcfg.rate_hz,
         gamma_best=design.gamma_best, gamma=design.gamma_synthesis, gamma_checked_norm=design.checked_norm,
         discrete_stable=disc.stable, config_sha256=controller_config_hash(config_path, vehicle_path, corner_name),
-        config_files=(str(config_path), str(vehicle_path)),
+        config_files=(portable_path(config_path), portable_path(vehicle_path)),
         input_names=CONTROLLER_INPUT_NAMES, output_names=("zlin_dot_cmd_m_s",),
         weights=dataclasses.asdict(cfg), corner=dataclasses.asdict(corner), figures=figures)
     return SynthesisResult(artifact, design, cfg, dcfg, corner, disc, figures)

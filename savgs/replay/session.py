@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from common.config import ConfigError, file_sha256
+from common.paths import resolve_portable
 from daemon.corner import ControlLaw
 from daemon.firmware import check_firmware
 from daemon.main import DaemonConfig, ecu_codec, load_daemon_config, load_network, make_control_laws
@@ -150,7 +151,7 @@ def other_law(req: ReplayRequest, cfg: DaemonConfig) -> Callable[[], FirmwareCon
         art_raw = load_artifact(req.controller)
     except ConfigError as exc:
         raise UserError(str(exc)) from None
-    config = req.controller_config or (art_raw.config_files[0] if art_raw.config_files else None)
+    config = req.controller_config or (resolve_portable(art_raw.config_files[0]) if art_raw.config_files else None)
     if config is None or not Path(config).is_file():
         raise UserError(f"{req.controller}: its controller YAML {str(config) if config else None!r} is gone; "
                         f"pass --controller-config")
