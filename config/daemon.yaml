@@ -60,14 +60,48 @@ ecu:
     BODY_ACC: {timeout_periods: 3.0}      # x GenMsgCycleTime (1 ms) = 3 ms
     WHEEL_NODE: {timeout_periods: 3.0}
     ACT_DRIVE: {timeout_periods: 3.0}
-  validity:                     # opendbc CANParser-style hysteresis (daemon/validity.py)
-    error_limit: 5              # faults (CRC, counter, range, format, time) that latch an input invalid
-    error_recover_level: 0      # latched until clean frames bring the count back down to this
+  validity:                     # opendbc CANParser-style hysteresis (daemon/inputs.py)
+    error_limit: 5              # faulty frames (CRC, counter, range, format, time, rate, rejected plausibility) that latch an input invalid
+    error_recover_level: 0      # latched until clean cycles (one decrement each) bring the count back down to this
     max_delta_counter: 1        # alive-counter step accepted; 1 = any lost or repeated frame is a fault
     future_tolerance_s: 0.0005  # a frame may carry a timestamp this much after the cycle time
+    # Rate budget per input ID (dbc.e2e.FrameRateCheck): one frame per GenMsgCycleTime refills the
+    # bucket up to this many frames. 8: the simulator sends the frames it missed at once after a
+    # late wake-up (sim_bridge/realtime.py); stalls up to 8 periods (p99.9 ~3 ms here, DESIGN §6)
+    # are no rate fault, while a second sender at 3x drains the bucket in 3 cycles, at 10x in 1.
+    rate_burst_frames: 8.0
+  own_frames:                   # daemon/ownframes.py: SAVGS_CMD/STATUS/DIAG the ECU did not send = masquerade
+    # Echoing buses (udp_multicast) only: echoes of one ID expected at most. The echo of a send comes
+    # back before the next cycle's drain; 4 covers a drain that stopped at max_frames_per_cycle for 3
+    # cycles, and lets a lost echo open the door for no more than 4 foreign frames.
+    echo_window_frames: 4
+  plausibility:                 # daemon/plausibility.py: per signal role of config/network.yaml, every corner
+    sl_angle_rad:               # the encoder angle (Δθ_SL from θ_SL^(min))
+      # vehicle.yaml sl_range_deg [20, 160] deg widened by 10 deg each side: the SD pushes the SL past
+      # the operating range under the torque limit (to 12 deg on road C, README), not past 10 / 170.
+      min: 0.17453292519943295  # 10 deg
+      max: 2.9670597283903604   # 170 deg
+      # The link cannot move faster than its drive: 137 rpm = 14.35 rad/s (actuator.yaml), x1.4 for the
+      # speed overshoot (~3 %) and the 200 Hz sensor filter's lag; between two 1 ms frames 20 mrad.
+      max_rate_per_s: 20.0
+      # Per-frame noise allowance: the encoder's sigma is 3.3 mrad (sensors.yaml), the difference of two
+      # samples 4.7 mrad: 35 mrad is 7.4 of those sigmas plus one 0.1 mrad code.
+      rate_tolerance: 0.035
+      reaction: reject
+      reason: "an angle outside the SL's travel, or one the link cannot reach from the last, is a broken encoder or a forged frame: never used (0 rad drove the command to the clamp)"
+    enabled:                    # ACT_DRIVE.DriveEnabled
+      bad_value: 0.0
+      reaction: degrade
+      reason: "the power stage is off: the drive does not follow the command, so the corner holds (zero speed) until it is back"
+    over_temp:                  # ACT_DRIVE.OverTemp
+      bad_value: 1.0
+      reaction: degrade
+      reason: "the drive derates: zero speed lets it cool and the SL holds (the passive car) instead of a half-followed command"
   state:                        # daemon/state.py; cycles at rate_hz
     # Simulator dies: inputs time out after 3 ms, DEGRADED (zero speed) at the next cycle, SAFE
     # 4 cycles later: SAFE <= ~8 ms after the last frame, i.e. < 10 ms after the first missed deadline.
+    # A faulty frame alone does not degrade: it is never used, the input keeps its last good value
+    # until the timeout or until error_limit faults latch it (README, "Input faults").
     safe_after_cycles: 5        # N: the N-th cycle in DEGRADED without recovery enters SAFE (latched)
     degraded_recover_cycles: 2  # R: DEGRADED -> ACTIVE (controller resumed, no reset) after R valid cycles
     recover_debounce_cycles: 100   # M: SAFE -> ACTIVE (controller reset) after M valid cycles (100 ms)
@@ -80,6 +114,12 @@ ecu:
   command:
     exo_angle_deg: 90.0         # exogenous SL angle command theta_SL^(e) sent in SlAngleCmd_rad
     drive_fault_is_invalid: true   # ACT_DRIVE.DriveFault = 1 makes the inputs invalid (zero speed, then SAFE)
+    # The command's slew limit is the SL's acceleration at this limit set's torque (actuator.yaml):
+    # 205 N m / (40^2 x 2e-4 + 0.002) kg m^2 = 637 rad/s^2, 0.64 rad/s per 1 ms cycle. Peak, not
+    # continuous: the peak torque is what the drive can give for a short change; a faster change
+    # of the command is one the drive cannot follow.
+    slew_limit_set: peak
+    actuator: null              # null: the shipped config/actuator.yaml
 
 timing:                         # daemon/timing.py
   histogram_max_us: 20000       # 1 us bins up to 20 ms, then an overflow bin (max kept exactly)

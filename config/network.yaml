@@ -36,7 +36,12 @@ status:
   frame: SAVGS_STATUS           # the ECU's heartbeat and diagnosis
   state: SAVGS_STATUS.State
   cmd_clamped: SAVGS_STATUS.CmdClamped
-  # Fault bits per input frame: <Timeout|CrcFail|CounterFail|RangeFail><suffix>.
+  # SAVGS_STATUS has 3 spare bits, the causes below need 13: they go in a second 10 ms frame sent
+  # right after it (+0.95 % bus load, 47.3 % worst case).
+  diag_frame: SAVGS_DIAG
+  # Fault bits per input frame: <Timeout|CrcFail|CounterFail|RangeFail><suffix> in SAVGS_STATUS,
+  # <FormatFail|RateFail|PlausFail><suffix> in SAVGS_DIAG; the ECU's own causes (DriveFault,
+  # Masquerade, Overrun, OwnStall) in SAVGS_DIAG.
   input_suffix:
     BODY_ACC: BodyAcc
     WHEEL_NODE: Wheel

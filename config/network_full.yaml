@@ -34,8 +34,8 @@
 #   ECU rejects and reacts to (SAFE within a few cycles), so online guessing is bounded by the
 #   fault reaction, not by the MAC length. The corner frame's 2 padding bytes (FD length 20)
 #   would let the MAC grow to 40 bits at no extra bus time; the command frame has none spare.
-# - The status frame carries the vehicle state, each corner's state and each corner frame's
-#   four fault bits (10 ms).
+# - The status frame carries the vehicle state, each corner's state, each corner frame's
+#   seven fault bits and the ECU's four own causes (10 ms, 16 bytes).
 
 dbc: savgs_fd.dbc               # relative to the dbc package (dbc/savgs_fd.dbc)
 bus: bus_full.yaml              # relative to the config package: CAN FD, 1 / 5 Mbit/s
@@ -127,7 +127,9 @@ status:
     FR: SAVGS_STATUS.StateFR
     RL: SAVGS_STATUS.StateRL
     RR: SAVGS_STATUS.StateRR
-  # Fault bits per input frame: <Timeout|CrcFail|CounterFail|RangeFail><suffix>.
+  # Fault bits per input frame: <Timeout|CrcFail|CounterFail|RangeFail|FormatFail|RateFail|PlausFail>
+  # <suffix>; the ECU's own causes DriveFault, Masquerade, Overrun, OwnStall: all in SAVGS_STATUS
+  # (16 bytes; no diagnosis frame needed on FD).
   input_suffix:
     CORNER_FL: FL
     CORNER_FR: FR

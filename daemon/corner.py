@@ -3,9 +3,11 @@
 One job: from a corner's typed inputs (``daemon.inputs.CornerInputs``) and the cycle time,
 run the state machine (``daemon.state``: INIT/ACTIVE/DEGRADED/SAFE with debounced recovery)
 and, when it allows, the corner's control law (the firmware step, ``firmware_model.step``,
-eq. 23-24), then clamp the SL speed command to the wire-representable actuator limit. The
-command is exactly 0 rad/s in every state but ACTIVE. A non-finite command or an exception of
-the law is a hard fault (SAFE); every clamp is counted.
+eq. 23-24), then clamp the SL speed command to the wire-representable actuator limit and limit
+its change from the last command sent to ``slew_step_rad_s`` per cycle (the actuator's
+acceleration limit, ``daemon.ecu``). The command is exactly 0 rad/s in every state but ACTIVE
+(not slew-limited: the fail-safe acts at once). A non-finite command or an exception of the law
+is a hard fault (SAFE); every clamp and every slew-limited cycle is counted.
 """
 
 from __future__ import annotations
@@ -42,11 +44,13 @@ class CornerController:
     """State machine + law + clamp of one corner (module docstring)."""
 
     def __init__(self, name: str, law: ControlLaw, state: StateConfig, *, speed_limit_rad_s: float,
-                 exo_angle_rad: float) -> None:
+                 exo_angle_rad: float, slew_step_rad_s: float = math.inf) -> None:
         self.name = name
         self.law = law
         self.machine = StateMachine(state)
         self.speed_limit_rad_s = speed_limit_rad_s
+        self.slew_step_rad_s = slew_step_rad_s
+        self.cmd_slewed = 0
         self.exo_angle_rad = exo_angle_rad
         self.stepped = False
         self.clamped_in_window = False
@@ -95,4 +99,12 @@ class CornerController:
             self.cmd_clamped += 1
             self.clamped_in_window = True
             raw = limit if raw > 0 else -limit
+        last = self.last_speed_cmd_rad_s
+        step = self.slew_step_rad_s
+        if raw > last + step:
+            raw = last + step
+            self.cmd_slewed += 1
+        elif raw < last - step:
+            raw = last - step
+            self.cmd_slewed += 1
         return raw

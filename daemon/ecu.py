@@ -15,17 +15,29 @@ Timebase: ``now_s`` is the timebase of the frames' ``timestamp`` — in HIL ``ti
 (socketcan and udp_multicast stamp frames with CLOCK_REALTIME; SIL preserves the sender's
 virtual timestamps). A cycle time that does not increase is a clock fault (not ok).
 
-Command limit: the law's command is clamped to its own actuator speed limit
+Command limits: the law's command is clamped to its own actuator speed limit
 (``max_speed_rad_s``, from config/actuator.yaml through the firmware) and to the DBC range of
 the speed signal, rounded down to the wire grid (cantools rounds to the nearest code, so a
-limit between two codes could otherwise go out above it).
+limit between two codes could otherwise go out above it), and slew-limited: it changes by at
+most ``a_max * period`` between two cycles, a_max = T / (N² J_rotor + J_link) of the actuator's
+``ecu.command.slew_limit_set`` (``firmware_model.vehicle.load_max_sl_accel_rad_s2``; 637 rad/s²
+with peak limits, 0.64 rad/s per 1 ms cycle): a faster change is one the drive cannot follow.
+The zero speed of a non-ACTIVE state is not slew-limited (the fail-safe acts at once).
+
+ECU-level faults, besides each corner's inputs (``daemon.inputs``): a non-increasing cycle time
+(clock fault); a frame of an own ID the ECU did not send (``daemon.ownframes``: masquerade, every
+corner not ok in that cycle); and the ECU's own stall: a cycle more than the shortest input
+timeout after the previous one starts an own stall (OwnStall): until the drained frames reach back
+to within that timeout of ``now_s`` (the backlog is consumed), an input that is not fresh is
+reported as the ECU's stall, not as that input's Timeout. The reaction is the inputs' own (stale
+values are not fresh, so not ok; fresh ones from the backlog are used).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -34,10 +46,13 @@ from common.config import ConfigError, bounded
 from daemon.corner import ControlLaw, CornerController
 from daemon.inputs import CornerInputs, InputAdapter, InputConfig, ValidityConfig
 from daemon.outputs import OutputAdapter, StatusTimingSource
+from daemon.ownframes import OwnFrameWatch
+from daemon.plausibility import PlausibilityRule, compile_rules
 from daemon.state import State, StateConfig
 from daemon.supervisor import Supervisor, SupervisorConfig
 from dbc.codec import Codec, DbcError
 from dbc.contract import Network
+from firmware_model.vehicle import DEFAULT_ACTUATOR_PATH, load_max_sl_accel_rad_s2
 
 DEFAULT_SOURCE = "config/daemon.yaml"
 # Worst state first: what the status frame reports for the ECU as a whole.
@@ -50,6 +65,15 @@ class CommandConfig:
 
     exo_angle_deg: float = bounded(ge=0, le=180, unit="deg")   # exogenous SL angle command θ_SL^(e)
     drive_fault_is_invalid: bool = True                        # a drive fault counts as invalid input
+    slew_limit_set: str = "peak"          # limit set of the actuator file whose torque bounds the slew
+    actuator: str | None = None           # the actuator file; None: the shipped config/actuator.yaml
+
+
+@dataclass(frozen=True)
+class OwnFramesConfig:
+    """``ecu.own_frames``: masquerade detection on the ECU's own IDs (daemon/ownframes.py)."""
+
+    echo_window_frames: int = bounded(ge=1)   # echoes of one ID expected at most (udp_multicast)
 
 
 @dataclass(frozen=True)
@@ -61,6 +85,8 @@ class EcuConfig:
     state: StateConfig
     command: CommandConfig
     supervisor: SupervisorConfig
+    own_frames: OwnFramesConfig = OwnFramesConfig(echo_window_frames=4)
+    plausibility: dict[str, PlausibilityRule] = field(default_factory=dict)
 
 
 class EcuCore:
@@ -68,14 +94,25 @@ class EcuCore:
 
     def __init__(self, config: EcuConfig, codec: Codec, network: Network, laws: Mapping[str, ControlLaw], *,
                  rate_hz: float, timing: StatusTimingSource | None = None, source: str = DEFAULT_SOURCE,
-                 exo_angle_deg: float | None = None) -> None:
+                 exo_angle_deg: float | None = None, own_frames_echoed: bool = False) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(source, "rate_hz", f"must be a finite number > 0, got {rate_hz!r}")
         check_ecu_wiring(config, codec, network, source)
         self.period_s = 1.0 / rate_hz
+        rules = compile_rules(config.plausibility, codec, network, source)
+        self.own = OwnFrameWatch((codec.frames[f].frame_id for f in network.output_frames),
+                                 echoed=own_frames_echoed, echo_window_frames=config.own_frames.echo_window_frames)
         self.reader = InputAdapter(codec, network, config.inputs, config.validity,
-                                   drive_fault_is_invalid=config.command.drive_fault_is_invalid, source=source)
+                                   drive_fault_is_invalid=config.command.drive_fault_is_invalid, source=source,
+                                   rules=rules, own=self.own)
         self.validity = self.reader.validity
+        accel_rad_s2 = _max_accel(config.command, source)
+        self.slew_step_rad_s = accel_rad_s2 * self.period_s
+        self._stall_s = min(s.timeout_s for s in self.validity.inputs)
+        self._stalled = False
+        self.own_stalls = 0
+        self.masquerade_cycles = 0
+        self._window_stall = False
         exo_deg = config.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg
         exo_rad = math.radians(exo_deg)
         self.corners: tuple[CornerController, ...] = tuple(
@@ -83,6 +120,7 @@ class EcuCore:
                              speed_limit_rad_s=wire_speed_limit(codec, c.command["sl_speed_cmd_rad_s"].frame,
                                                                 c.command["sl_speed_cmd_rad_s"].signal,
                                                                 laws[c.name].max_speed_rad_s),
+                             slew_step_rad_s=self.slew_step_rad_s,
                              exo_angle_rad=_checked_exo(codec, c.command["sl_angle_cmd_rad"].frame,
                                                         c.command["sl_angle_cmd_rad"].signal, exo_deg, exo_rad,
                                                         source))
@@ -125,31 +163,48 @@ class EcuCore:
         commands = [c.force_safe(after_update=False) for c in self.corners]
         self.stepped = False
         try:
-            return [*self.writer.commands(now_s, commands), self._status(now_s)]
+            out = [*self.writer.commands(now_s, commands), *self._status(now_s)]
         except Exception:
             self.internal_faults += 1
             return []
+        self.own.sent(out)
+        return out
 
     def _fail_safe(self, now_s: float) -> list[can.Message]:
         commands = [c.force_safe(after_update=self._updated) for c in self.corners]
         self.stepped = False
         self._cycle_index += 1
         try:
-            return self.writer.commands(now_s if math.isfinite(now_s) else 0.0, commands)
+            out = self.writer.commands(now_s if math.isfinite(now_s) else 0.0, commands)
         except Exception:
             return []
+        self.own.sent(out)
+        return out
 
     def _cycle(self, now_s: float, frames: Sequence[can.Message]) -> list[can.Message]:
+        own = self.own
+        own.cycle_masquerade = False
         ingest = self.reader.ingest
         for msg in frames:
             ingest(msg, now_s)
         clock_ok = now_s > self._last_now_s and now_s < math.inf
         if not clock_ok:
             self.clock_faults += 1
+        if now_s - self._last_now_s > self._stall_s:   # the ECU itself did not run for a timeout
+            if self._last_now_s > -math.inf:
+                self._stalled = True
+                self.own_stalls += 1
+                self._window_stall = True
+        elif self._stalled and frames and frames[-1].timestamp >= now_s - self._stall_s:
+            self._stalled = False   # the backlog is consumed: staleness from now on is the inputs' own
+        self.validity.own_stall = self._stalled
         if math.isfinite(now_s):
             self._last_now_s = now_s
         inputs = self.reader.read(now_s)
         self.last_inputs = inputs
+        if own.cycle_masquerade:
+            self.masquerade_cycles += 1
+            clock_ok = False
         allowed = self.supervisor.allowed([clock_ok and i.valid for i in inputs])
         commands = []
         stepped = False
@@ -161,16 +216,22 @@ class EcuCore:
         self.newest_input_timestamp_s = self.reader.newest_timestamp_s()
         out = self.writer.commands(now_s, commands)
         if self._cycle_index % self.status_period_cycles == 0:
-            out.append(self._status(now_s))
+            out.extend(self._status(now_s))
         self._cycle_index += 1
+        if own.echoed:
+            own.sent(out)
         return out
 
-    def _status(self, now_s: float) -> can.Message:
+    def _status(self, now_s: float) -> list[can.Message]:
+        """The status frame(s); the ECU-level cause flags of the window are cleared."""
         clamped = any(c.clamped_in_window for c in self.corners)
-        msg = self.writer.status(now_s, self.state, clamped)
+        out = self.writer.status(now_s, self.state, clamped, masquerade=self.own.window_masquerade,
+                                 own_stall=self._window_stall)
         for c in self.corners:
             c.clamped_in_window = False
-        return msg
+        self.own.window_masquerade = False
+        self._window_stall = False
+        return out
 
     def summary(self) -> dict[str, Any]:
         """Counters of the run so far (the daemon's run summary JSON); per corner under ``corners``."""
@@ -194,6 +255,10 @@ class EcuCore:
             "clock_faults": self.clock_faults,
             "drive_fault_cycles": self.reader.drive_fault_cycles,
             "cmd_clamped": sum(c.cmd_clamped for c in self.corners),
+            "cmd_slewed": sum(c.cmd_slewed for c in self.corners),
+            "slew_step_radps": self.slew_step_rad_s,
+            "own_stalls": self.own_stalls,
+            "masquerade_cycles": self.masquerade_cycles,
             "commands": self.writer.commands_built,
             "status_frames": self.writer.status_built,
             "speed_limit_radps": first.speed_limit_rad_s,
@@ -201,6 +266,14 @@ class EcuCore:
             "corners": corners,
             **self.validity.counts(),
         }
+
+
+def _max_accel(command: CommandConfig, source: str) -> float:
+    path = command.actuator if command.actuator is not None else DEFAULT_ACTUATOR_PATH
+    try:
+        return load_max_sl_accel_rad_s2(path, command.slew_limit_set)
+    except ConfigError as exc:
+        raise ConfigError(source, "ecu.command.slew_limit_set", str(exc)) from None
 
 
 WIRE_GRID_TOL = 1e-9  # a limit that is already a whole number of wire steps stays as it is

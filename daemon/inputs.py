@@ -8,30 +8,45 @@ gives, for every configured corner, a ``CornerInputs``: whether all of its input
 valid (and its drive reports no fault, where that counts as invalid), and the measurements the
 firmware step takes (``firmware_model.step.ControlInputs``, DBC units and signs).
 
-Per received frame, in this order:
-1. ID whitelist: only the configured input frames count; any other ID (unknown, or one of
-   the ECU's own output frames) is counted in ``foreign_frames`` and ignored.
+Per received frame (``ingest``, oldest first), in this order:
+1. ID: a configured input frame is checked below. One of the ECU's own output IDs goes to
+   ``daemon.ownframes`` (an own frame the ECU did not send is a masquerade); any other ID is
+   counted in ``foreign_frames`` and ignored.
 2. Frame format (via ``dbc.codec.Codec.decode``): wrong DLC, remote, FD, extended or
    error frames -> ``format`` fault.
-3. E2E CRC (profile 2) -> ``crc`` fault. The counter of a CRC-failed frame is not trusted,
+3. E2E CRC (profile 2 or 5) -> ``crc`` fault. The counter of a CRC-failed frame is not trusted,
    so the alive-counter state is left alone.
 4. Timestamp: non-finite, later than the cycle time plus ``future_tolerance_s``, or older
    than the last CRC-good frame -> ``time`` fault.
-5. Alive counter: the first frame after start, or after a silence longer than the
+5. Rate: ``dbc.e2e.FrameRateCheck`` on bus timestamps, one frame per GenMsgCycleTime with a
+   burst of ``rate_burst_frames`` -> ``rate`` fault (a second sender with a valid CRC and its own
+   counter, or a flood of the ID).
+6. Alive counter: the first frame after start, or after a silence longer than the
    timeout, only synchronises the counter and is not used (so a frozen counter is never
    used, not even once per restart). Afterwards the
-   delta ``(counter - last) mod 16`` must be in ``1..max_delta_counter``; delta 0
+   delta ``(counter - last) mod M`` must be in ``1..max_delta_counter``; delta 0
    (repeated/frozen) or a larger jump -> ``counter`` fault (a jump resynchronises).
-6. Range plausibility: a signal outside its DBC range (``Decoded.out_of_range``) ->
-   ``range`` fault.
+7. Range: a signal outside its DBC range (``Decoded.out_of_range``) -> ``range`` fault.
+8. Plausibility (``daemon.plausibility``, per signal role): ``reject`` -> ``plausibility``
+   fault; ``degrade`` -> the values are kept but the input is invalid while they say so;
+   ``use`` -> only counted.
 
-Hysteresis as opendbc's ``counter_fail``: every fault raises the input's error count by
-one (saturating at ``error_limit``), every clean in-sequence frame lowers it by one. When
-it reaches ``error_limit`` the input is latched invalid until it falls back to
+Which frame is used (once per cycle, ``update``): of the frames of one ID received in a cycle,
+the newest that passed every check — unless any frame of that ID failed a check in the same
+cycle: then none of that cycle's values of the ID are used (the ID keeps its previous values,
+which age towards the timeout). So an interleaving second sender, whose frames break the
+counter sequence every cycle, never gets a value through beside the good frames.
+
+Hysteresis as opendbc's ``counter_fail``: every faulty frame raises the input's error count by
+one (saturating at ``error_limit``); every *cycle* whose frames of the ID were all clean (at
+least one, none faulty) lowers it by one, so good frames in a faulty cycle pay nothing back.
+When the count reaches ``error_limit`` the input is latched invalid until it falls back to
 ``error_recover_level``. An input is valid at cycle time ``now_s`` iff it has an accepted
-value, is not latched, and its age ``now_s - timestamp_s`` is within
-``[-future_tolerance_s, timeout_periods * GenMsgCycleTime]`` (timeout measured from the
-frame's bus timestamp, DESIGN.md §6).
+value, is not latched, no ``degrade`` rule holds on its values, and its age
+``now_s - timestamp_s`` is within ``[-future_tolerance_s, timeout_periods * GenMsgCycleTime]``
+(timeout measured from the frame's bus timestamp, DESIGN.md §6). An input that is not fresh
+while the ECU itself stalled (``own_stall``, set by ``daemon.ecu``) is reported as the ECU's
+stall, not as the input's timeout.
 """
 
 from __future__ import annotations
@@ -44,9 +59,11 @@ from typing import Any, NamedTuple
 import can
 
 from common.config import ConfigError, bounded
+from daemon.ownframes import OwnFrameWatch
+from daemon.plausibility import CompiledRule, Reaction, violated
 from dbc.codec import Codec
 from dbc.contract import CornerWiring, Network
-from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict
+from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict, FrameRateCheck
 from firmware_model.step import ControlInputs
 
 
@@ -65,6 +82,7 @@ class ValidityConfig:
     error_recover_level: int = bounded(ge=0)      # latched until the error count is back down to this
     max_delta_counter: int = bounded(ge=1, lt=COUNTER_MODULO)   # accepted counter steps (1 = no lost frame)
     future_tolerance_s: float = bounded(ge=0, unit="s")        # a frame may be stamped this much after now
+    rate_burst_frames: float = bounded(ge=1, default=8.0, unit="frames")   # FrameRateCheck bucket size
 
     def __post_init__(self) -> None:
         if self.error_recover_level >= self.error_limit:
@@ -75,13 +93,16 @@ class ValidityConfig:
 class InputState:
     """Validity state and last accepted values of one input frame."""
 
-    __slots__ = ("alive", "counter_faults", "crc_faults", "error_count", "faults", "format_faults", "frame_id",
-                 "frames_accepted", "latched", "name", "range_faults", "seen_timestamp_s", "signals",
-                 "time_faults", "timed_out", "timeout_events", "timeout_s", "timestamp_s", "valid",
-                 "window_counter", "window_crc", "window_range", "window_timeout")
+    __slots__ = ("alive", "counter_faults", "crc_faults", "cycle_fault", "degraded", "discarded_cycles",
+                 "error_count", "faults", "format_faults", "frame_id", "frames_accepted", "frames_passed", "latched",
+                 "name", "pending", "pending_degraded", "pending_ts", "plaus_events", "plaus_faults", "range_faults",
+                 "rate", "rate_faults", "rules", "seen_timestamp_s", "signals", "stall_events", "time_faults",
+                 "timed_out", "timeout_events", "timeout_s", "timestamp_s", "valid", "window_counter", "window_crc",
+                 "window_drive", "window_format", "window_plaus", "window_range", "window_rate", "window_timeout")
 
     def __init__(self, name: str, frame_id: int, timeout_s: float, max_delta_counter: int,
-                 counter_modulo: int) -> None:
+                 counter_modulo: int, rate: FrameRateCheck | None = None,
+                 rules: tuple[CompiledRule, ...] = ()) -> None:
         self.name = name
         self.frame_id = frame_id
         self.timeout_s = timeout_s
@@ -89,32 +110,48 @@ class InputState:
         self.timestamp_s = math.nan                     # bus timestamp of those values
         self.seen_timestamp_s = math.nan                # bus timestamp of the last CRC-good frame
         self.alive = AliveCounterCheck(max_delta_counter, counter_modulo)
+        self.rate = rate
+        self.rules = rules
+        self.pending: dict[str, float] | None = None    # this cycle's newest frame that passed every check
+        self.pending_ts = math.nan
+        self.pending_degraded = False
+        self.cycle_fault = False                        # a frame of this ID failed a check in this cycle
+        self.degraded = False                           # a degrade rule holds on the accepted values
         self.error_count = 0
         self.latched = False
         self.valid = False
         self.timed_out = True
-        self.frames_accepted = 0
+        self.frames_accepted = 0      # cycles whose values were taken (the newest clean frame of each)
+        self.frames_passed = 0        # frames that passed every check
+        self.discarded_cycles = 0     # cycles whose clean frames were thrown away beside a faulty one
         self.faults = 0
         self.format_faults = self.crc_faults = self.time_faults = self.counter_faults = self.range_faults = 0
-        self.timeout_events = 0
-        # "happened since the last status frame" flags (SAVGS_STATUS fault bits)
+        self.rate_faults = self.plaus_faults = self.plaus_events = 0
+        self.timeout_events = self.stall_events = 0
+        # "happened since the last status frame" flags (SAVGS_STATUS / SAVGS_DIAG fault bits)
         self.window_timeout = self.window_crc = self.window_counter = self.window_range = False
+        self.window_format = self.window_rate = self.window_plaus = self.window_drive = False
 
     def clear_window(self) -> None:
         self.window_timeout = self.window_crc = self.window_counter = self.window_range = False
+        self.window_format = self.window_rate = self.window_plaus = self.window_drive = False
 
     def counts(self) -> dict[str, Any]:
-        return {"accepted": self.frames_accepted, "faults": self.faults, "format": self.format_faults,
-                "crc": self.crc_faults, "time": self.time_faults, "counter": self.counter_faults,
-                "range": self.range_faults, "timeouts": self.timeout_events, "latched": self.latched,
-                "valid": self.valid}
+        return {"accepted": self.frames_accepted, "passed": self.frames_passed, "faults": self.faults,
+                "format": self.format_faults, "crc": self.crc_faults, "time": self.time_faults,
+                "counter": self.counter_faults, "range": self.range_faults, "rate": self.rate_faults,
+                "plausibility": self.plaus_faults, "plausibility_events": self.plaus_events,
+                "discarded_cycles": self.discarded_cycles, "timeouts": self.timeout_events,
+                "own_stall_timeouts": self.stall_events, "latched": self.latched, "valid": self.valid}
 
 
 class InputValidity:
     """Validity of all configured inputs; ``ingest`` each frame, then ``update`` once per cycle."""
 
     def __init__(self, codec: Codec, inputs: Mapping[str, InputConfig], config: ValidityConfig,
-                 source: str = "<daemon config>", field: str = "ecu.inputs") -> None:
+                 source: str = "<daemon config>", field: str = "ecu.inputs",
+                 rules: Mapping[str, tuple[CompiledRule, ...]] | None = None,
+                 own: OwnFrameWatch | None = None) -> None:
         self._codec = codec
         self._config = config
         states = []
@@ -127,7 +164,9 @@ class InputValidity:
                 raise ConfigError(source, f"{field}.{name}",
                                   f"frame has no GenMsgCycleTime in {codec.source}: its timeout is undefined")
             states.append(InputState(name, spec.frame_id, cfg.timeout_periods * spec.cycle_time_s,
-                                     config.max_delta_counter, spec.e2e.counter_modulo))
+                                     config.max_delta_counter, spec.e2e.counter_modulo,
+                                     FrameRateCheck(spec.cycle_time_s, config.rate_burst_frames),
+                                     (rules or {}).get(name, ())))
         if not states:
             raise ConfigError(source, field, "no input frames configured")
         self.inputs: tuple[InputState, ...] = tuple(states)
@@ -136,31 +175,38 @@ class InputValidity:
         self._error_limit = config.error_limit
         self._recover_level = config.error_recover_level
         self._future_tol_s = config.future_tolerance_s
+        self.own = own
         self.foreign_frames = 0
         self.malformed = 0
         self.all_valid = False
+        self.own_stall = False     # set by the cycle: inputs that are not fresh now are the ECU's own stall
 
     def ingest(self, msg: can.Message, now_s: float) -> bool:
-        """Check one received frame against cycle time ``now_s``; True if its values were
-        accepted. Never raises on bus input."""
+        """Check one received frame against cycle time ``now_s``; True if it passed every check
+        (it is then this cycle's candidate of its ID, used by ``update`` unless another frame of
+        the ID fails in the same cycle). Never raises on bus input."""
         try:
             state = self._by_id.get(msg.arbitration_id)
         except (AttributeError, TypeError):
             self.malformed += 1
             return False
         if state is None:
-            self.foreign_frames += 1
+            own = self.own
+            if own is None or not own.check(msg):
+                self.foreign_frames += 1
             return False
         try:
             decoded = self._codec.decode(msg)
             timestamp_s = float(msg.timestamp)
         except Exception:  # a malformed object on the bus path must not stop the cycle
             self.malformed += 1
-            self._fault(state)
             state.format_faults += 1
+            state.window_format = True
+            self._fault(state)
             return False
         if decoded.error is not None:
             state.format_faults += 1
+            state.window_format = True
             self._fault(state)
             return False
         if not decoded.crc_ok:
@@ -177,6 +223,12 @@ class InputValidity:
         state.seen_timestamp_s = timestamp_s
         if gap_s > state.timeout_s:
             state.alive.reset()
+        rate = state.rate
+        if rate is not None and not rate.take(timestamp_s):
+            state.rate_faults += 1
+            state.window_rate = True
+            self._fault(state)
+            return False
         verdict = state.alive.check(decoded.counter)
         if verdict is CounterVerdict.SYNC:   # first frame, or first after a timeout: never used
             return False
@@ -190,45 +242,82 @@ class InputValidity:
             state.window_range = True
             self._fault(state)
             return False
-        if verdict is CounterVerdict.IN_SEQUENCE:
-            self._clean(state)
-        else:  # accepted with lost frames in between: used, but it is a health fault
-            self._fault(state)
-        state.signals = decoded.signals
-        state.timestamp_s = timestamp_s
-        state.frames_accepted += 1
+        signals = decoded.signals
+        degraded = False
+        if state.rules:
+            last = state.signals
+            dt_s = timestamp_s - state.timestamp_s
+            for rule in state.rules:
+                sig = rule.signal
+                if not violated(rule, signals[sig], math.nan if last is None else last[sig], dt_s):
+                    continue
+                if rule.drive:
+                    state.window_drive = True
+                else:
+                    state.window_plaus = True
+                if rule.reaction is Reaction.REJECT:
+                    state.plaus_faults += 1
+                    self._fault(state)
+                    return False
+                state.plaus_events += 1
+                if rule.reaction is Reaction.DEGRADE:
+                    degraded = True
+        if verdict is CounterVerdict.LOST:   # used, but frames were lost in between: a health fault
+            self._count_fault(state)
+        state.pending = signals
+        state.pending_ts = timestamp_s
+        state.pending_degraded = degraded
+        state.frames_passed += 1
         return True
 
-    def _fault(self, state: InputState) -> None:
+    def _count_fault(self, state: InputState) -> None:
         state.faults += 1
         if state.error_count < self._error_limit:
             state.error_count += 1
         if state.error_count >= self._error_limit:
             state.latched = True
 
-    def _clean(self, state: InputState) -> None:
-        if state.error_count > 0:
-            state.error_count -= 1
-        if state.latched and state.error_count <= self._recover_level:
-            state.latched = False
+    def _fault(self, state: InputState) -> None:
+        state.cycle_fault = True
+        self._count_fault(state)
 
     def update(self, now_s: float) -> bool:
-        """Evaluate every input at cycle time ``now_s``; returns (and stores) whether all
-        inputs are valid."""
+        """Take each input's value of this cycle (module docstring), then evaluate every input at
+        cycle time ``now_s``; returns (and stores) whether all inputs are valid."""
         all_valid = True
         earliest_age_s = -self._future_tol_s
+        stall = self.own_stall
         for state in self.inputs:
+            if state.cycle_fault:
+                if state.pending is not None:
+                    state.discarded_cycles += 1
+                state.cycle_fault = False
+                state.pending = None
+            elif state.pending is not None:
+                state.signals = state.pending
+                state.timestamp_s = state.pending_ts
+                state.degraded = state.pending_degraded
+                state.pending = None
+                state.frames_accepted += 1
+                if state.error_count > 0:
+                    state.error_count -= 1
+                if state.latched and state.error_count <= self._recover_level:
+                    state.latched = False
             age_s = now_s - state.timestamp_s
             # a negative age beyond the tolerance (the clock stepped back) is not fresh either
             fresh = state.signals is not None and earliest_age_s <= age_s <= state.timeout_s
             if not fresh:
                 if not state.timed_out:
-                    state.timeout_events += 1
+                    if stall:
+                        state.stall_events += 1
+                    else:
+                        state.timeout_events += 1
                 state.timed_out = True
-                state.window_timeout = True
+                if not stall:
+                    state.window_timeout = True
             else:
                 state.timed_out = False
-            state.valid = fresh and not state.latched
+            state.valid = fresh and not state.latched and not state.degraded
             all_valid = all_valid and state.valid
         self.all_valid = all_valid
         return all_valid
@@ -247,8 +336,11 @@ class InputValidity:
             state.clear_window()
 
     def counts(self) -> dict[str, Any]:
-        return {"inputs": {s.name: s.counts() for s in self.inputs},
-                "foreign_frames": self.foreign_frames, "malformed": self.malformed}
+        out: dict[str, Any] = {"inputs": {s.name: s.counts() for s in self.inputs},
+                               "foreign_frames": self.foreign_frames, "malformed": self.malformed}
+        if self.own is not None:
+            out["own_frames"] = self.own.counts()
+        return out
 
 
 class CornerInputs(NamedTuple):
@@ -274,8 +366,10 @@ class InputAdapter:
     """Frames in, ``CornerInputs`` per corner out (module docstring)."""
 
     def __init__(self, codec: Codec, network: Network, inputs: Mapping[str, InputConfig],
-                 validity: ValidityConfig, *, drive_fault_is_invalid: bool, source: str) -> None:
-        self.validity = InputValidity(codec, inputs, validity, source, "ecu.inputs")
+                 validity: ValidityConfig, *, drive_fault_is_invalid: bool, source: str,
+                 rules: Mapping[str, tuple[CompiledRule, ...]] | None = None,
+                 own: OwnFrameWatch | None = None) -> None:
+        self.validity = InputValidity(codec, inputs, validity, source, "ecu.inputs", rules, own)
         self._readers = tuple(_CornerReader(c, self.validity.by_name) for c in network.corners)
         self._drive_fault_invalid = drive_fault_is_invalid
         self.ingest = self.validity.ingest
@@ -295,7 +389,9 @@ class InputAdapter:
             if complete:
                 (sa, s0), (ua, u0), (da, d0), (aa, a0), (fa, f0) = r.roles
                 values = ControlInputs(sa.signals[s0], ua.signals[u0], da.signals[d0], aa.signals[a0])
-                fault = fa.valid and bool(fa.signals[f0])
+                fault = not fa.timed_out and not fa.latched and bool(fa.signals[f0])
+            if fault:
+                fa.window_drive = True
             if fault and self._drive_fault_invalid:
                 self.drive_fault_cycles += 1
                 valid = False

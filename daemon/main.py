@@ -63,7 +63,15 @@ from common.units import NS_PER_S, NS_PER_US, PERCENT, US_PER_S
 from daemon.ecu import ControlLaw, EcuConfig, EcuCore, check_ecu_wiring
 from daemon.scheduler import Scheduler, SchedulerConfig, input_poll_s, make_waiter, sensor_period_start_s
 from daemon.timing import CycleTiming, TimingConfig
-from dbc.bus import DEFAULT_BUS_PATH, BusConfig, BusSetupError, bus_kwargs, load_bus_config, open_bus
+from dbc.bus import (
+    DEFAULT_BUS_PATH,
+    BusConfig,
+    BusSetupError,
+    bus_kwargs,
+    echoes_own_frames,
+    load_bus_config,
+    open_bus,
+)
 from dbc.busload import bus_load
 from dbc.codec import Codec
 from dbc.contract import DEFAULT_NETWORK_PATH, Network, control_rate_hz, load_contract
@@ -262,7 +270,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     laws = control_law_factory(config) if control_law_factory else make_control_laws(config, network, source)
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
-                   exo_angle_deg=exo_angle_deg)
+                   exo_angle_deg=exo_angle_deg, own_frames_echoed=echoes_own_frames(bus_config))
     recorder = _open_recorder(record_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop

@@ -5,8 +5,10 @@ write). Each corner's ``CornerCommand`` fills its roles (``dbc.contract``: mode,
 SL angle) in its command frame; frames shared by several corners are filled by all of them
 and sent once. The status frame carries the ECU state, one fault bit per cause and input
 frame (set when it happened since the last status frame), the clamp flag and the timing
-figures of the last window, saturated to their DBC range. Every frame goes through one
-``dbc.e2e.E2ESender`` (alive counters per frame).
+figures of the last window, saturated to their DBC range; the ECU's own causes (DriveFault,
+Masquerade, Overrun, OwnStall) and the inputs' FormatFail/RateFail/PlausFail bits go in the
+status frame or, where the contract has one (classic CAN: no room), its diagnosis frame sent
+right after it. Every frame goes through one ``dbc.e2e.E2ESender`` (alive counters per frame).
 """
 
 from __future__ import annotations
@@ -49,8 +51,16 @@ class OutputAdapter:
         layout = network.status
         self._status_frame = layout.frame
         self._status = dict.fromkeys(codec.frames[layout.frame].signal_names, 0)
+        self._diag_frame = layout.diag_frame
+        self._diag = dict.fromkeys(codec.frames[layout.diag_frame].signal_names, 0) if layout.diag_frame else {}
+        frames = {layout.frame: self._status, **({layout.diag_frame: self._diag} if layout.diag_frame else {})}
         self._state_sig, self._clamped_sig = layout.state.signal, layout.cmd_clamped.signal
         self._bits = tuple((s, layout.fault_bits[s.name]) for s in inputs)
+        # (signals dict, name) of each input's FormatFail/RateFail/PlausFail bits, and of the ECU causes
+        self._cause_bits = tuple((s, tuple((frames[r.frame], r.signal) for r in layout.cause_bits[s.name]))
+                                 for s in inputs)
+        self._ecu_bits = tuple((frames[r.frame], r.signal) for r in layout.ecu_bits.values())
+        self._last_overruns = 0
         ranges = codec.frames[layout.frame].ranges
         self._status_max = {sig: ranges[sig][1] for sig in (SIG_WAKE_P99, SIG_WAKE_MAX, SIG_S2C_P99)}
         self._overrun_modulo = int(ranges[SIG_OVERRUNS][1]) + 1
@@ -70,23 +80,37 @@ class OutputAdapter:
         self.commands_built += 1
         return out
 
-    def status(self, now_s: float, state: State, clamped: bool) -> can.Message:
-        """The status frame; clears the inputs' "since the last status" fault flags."""
+    def status(self, now_s: float, state: State, clamped: bool, *, masquerade: bool = False,
+               own_stall: bool = False) -> list[can.Message]:
+        """The status frame (and the diagnosis frame, where the contract has one); clears the
+        inputs' "since the last status" fault flags."""
         st = self._status
         st[self._state_sig] = int(state)
+        drive = False
         for inp, (timeout, crc, counter, rng) in self._bits:
             st[timeout] = int(inp.window_timeout)
             st[crc] = int(inp.window_crc)
             st[counter] = int(inp.window_counter)
             st[rng] = int(inp.window_range)
+        for inp, ((fmt_d, fmt), (rate_d, rate), (plaus_d, plaus)) in self._cause_bits:
+            fmt_d[fmt] = int(inp.window_format)
+            rate_d[rate] = int(inp.window_rate)
+            plaus_d[plaus] = int(inp.window_plaus)
+            drive = drive or inp.window_drive
             inp.clear_window()
         st[self._clamped_sig] = int(clamped)
         timing = self._timing.status if self._timing is not None else NO_STATUS_TIMING
+        overrun = timing.overrun_count != self._last_overruns
+        self._last_overruns = timing.overrun_count
+        for (d, sig), bit in zip(self._ecu_bits, (drive, masquerade, overrun, own_stall), strict=True):
+            d[sig] = int(bit)
         top = self._status_max
         st[SIG_WAKE_P99] = min(max(timing.wake_late_p99_us, 0.0), top[SIG_WAKE_P99])
         st[SIG_WAKE_MAX] = min(max(timing.wake_late_max_us, 0.0), top[SIG_WAKE_MAX])
         st[SIG_S2C_P99] = min(max(timing.sensor_to_cmd_p99_us, 0.0), top[SIG_S2C_P99])
         st[SIG_OVERRUNS] = timing.overrun_count % self._overrun_modulo
-        msg = self._sender.encode(self._status_frame, st, now_s)
+        out = [self._sender.encode(self._status_frame, st, now_s)]
+        if self._diag_frame is not None:
+            out.append(self._sender.encode(self._diag_frame, self._diag, now_s))
         self.status_built += 1
-        return msg
+        return out

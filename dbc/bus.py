@@ -97,6 +97,16 @@ def bus_kwargs(config: BusConfig, interface: str | None = None) -> dict[str, Any
     return {"interface": name, "fd": config.fd, **vars(options)}
 
 
+ECHOING_INTERFACES = frozenset({"udp_multicast"})   # multicast loopback: every sent frame comes back
+
+
+def echoes_own_frames(config: BusConfig, interface: str | None = None) -> bool:
+    """Whether a bus of ``config`` hands a sender its own frames back (DESIGN.md §7): always on
+    udp_multicast, with ``receive_own_messages`` on socketcan and virtual."""
+    kwargs = bus_kwargs(config, interface)
+    return kwargs["interface"] in ECHOING_INTERFACES or bool(kwargs.get("receive_own_messages"))
+
+
 def check_netdev(channel: str, sys_class_net: Path = SYS_CLASS_NET) -> None:
     """A SocketCAN channel must exist and be up; ``BusSetupError`` otherwise."""
     dev = sys_class_net / channel

@@ -4,7 +4,8 @@ One job: read config/network.yaml (the quarter car, classic CAN) or config/netwo
 (the full car, CAN FD), resolve every "FRAME.Signal" reference against the DBC through the
 codec, and give daemon, simulator and replay the same typed table — corners (FL, FR, RL, RR;
 the quarter car is one) with their axle and their input, command and drive-status signals,
-the ECU's input and output frames, the status frame's layout (and, where the file has it,
+the ECU's input and output frames, the status frame's layout (and its diagnosis frame where the
+status frame has no room for every cause bit) (and, where the file has it,
 each corner's state signal), and the bus config the network runs on (``bus:``, a file of the
 config package; absent: config/bus.yaml). Nothing else names a frame or signal. A wrong
 reference is one ``ConfigError`` line naming the file and the field.
@@ -36,6 +37,10 @@ INPUT_ROLES = ("sprung_acc_m_s2", "unsprung_acc_m_s2", "deflection_m", "sl_angle
 COMMAND_ROLES = ("mode", "sl_speed_cmd_rad_s", "sl_angle_cmd_rad")
 DRIVE_STATUS_ROLES = ("sl_speed_rad_s", "enabled", "torque_limited", "power_limited", "speed_limited", "over_temp")
 FAULT_PREFIXES = ("Timeout", "CrcFail", "CounterFail", "RangeFail")
+# Per input frame, beside FAULT_PREFIXES: in the status frame or its diagnosis frame.
+CAUSE_PREFIXES = ("FormatFail", "RateFail", "PlausFail")
+# The ECU's own fault causes, one bit each for the whole network.
+ECU_CAUSE_SIGNALS = ("DriveFault", "Masquerade", "Overrun", "OwnStall")
 STATUS_TIMING_SIGNALS = ("WakeLateP99_us", "WakeLateMax_us", "SensorToCmdP99_us", "OverrunCount")
 
 
@@ -54,6 +59,7 @@ class _StatusFile:
     cmd_clamped: str
     input_suffix: dict[str, str]
     corner_state: dict[str, str] = field(default_factory=dict)
+    diag_frame: str | None = None
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,14 @@ class StatusLayout:
     cmd_clamped: SignalRef
     fault_bits: Mapping[str, tuple[str, ...]]   # input frame -> its Timeout/CrcFail/CounterFail/RangeFail bits
     corner_state: Mapping[str, SignalRef] = field(default_factory=lambda: MappingProxyType({}))  # corner -> state
+    # input frame -> its FormatFail/RateFail/PlausFail bits; ECU cause -> its bit (status or diag frame)
+    cause_bits: Mapping[str, tuple[SignalRef, ...]] = field(default_factory=lambda: MappingProxyType({}))
+    ecu_bits: Mapping[str, SignalRef] = field(default_factory=lambda: MappingProxyType({}))
+    diag_frame: str | None = None    # a second status frame, sent right after the first (classic CAN: no room)
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        return (self.frame,) if self.diag_frame is None else (self.frame, self.diag_frame)
 
 
 @dataclass(frozen=True)
@@ -122,7 +136,7 @@ class Network:
 
     @property
     def output_frames(self) -> tuple[str, ...]:
-        return (*self.command_frames, self.status.frame)
+        return (*self.command_frames, *self.status.frames)
 
     def corner(self, name: str) -> CornerWiring:
         for c in self.corners:
@@ -206,9 +220,23 @@ def resolve_network(codec: Codec, path: str | Path = DEFAULT_NETWORK_PATH) -> Ne
         raise ConfigError(source, f"status.corner_state.{lacking}", "missing (every corner or none)")
     corner_state = {c: _ref(st.corner_state[c], codec, source, f"status.corner_state.{c}") for c in names
                     if c in st.corner_state}
+    if st.diag_frame is not None and st.diag_frame not in codec.frames:
+        raise ConfigError(source, "status.diag_frame", f"no frame {st.diag_frame} in {codec.source}")
+    status_frames = (st.frame,) if st.diag_frame is None else (st.frame, st.diag_frame)
+
+    def status_bit(name: str, field: str) -> SignalRef:
+        for f in status_frames:
+            if name in codec.frames[f].signal_names:
+                return SignalRef(f, name)
+        raise ConfigError(source, field, f"no signal {name} in {' or '.join(status_frames)} of {codec.source}")
+
+    cause_bits = {frame: tuple(status_bit(f"{p}{suffix}", f"status.input_suffix.{frame}") for p in CAUSE_PREFIXES)
+                  for frame, suffix in st.input_suffix.items()}
+    ecu_bits = {n: status_bit(n, "status.diag_frame" if st.diag_frame else "status.frame") for n in ECU_CAUSE_SIGNALS}
     layout = StatusLayout(st.frame, _ref(st.state, codec, source, "status.state"),
                           _ref(st.cmd_clamped, codec, source, "status.cmd_clamped"), MappingProxyType(bits),
-                          MappingProxyType(corner_state))
+                          MappingProxyType(corner_state), MappingProxyType(cause_bits), MappingProxyType(ecu_bits),
+                          st.diag_frame)
     bus_path = config_file(raw.bus)
     if not bus_path.is_file():
         raise ConfigError(source, "bus", f"no bus config {bus_path}")

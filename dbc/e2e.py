@@ -19,10 +19,15 @@ data IDs (tests/test_dbc.py, tests/test_fd_wire.py).
   ``(counter - last) mod M`` (M = 16 or 256) must be 1..``max_delta``; 0 is a repeated (frozen)
   frame, a larger jump a wrong sequence (resynchronises on it). Whether the first frame after
   a sync may be used is the receiver's policy (``use_first``).
+- ``FrameRateCheck``: the receiver's rate budget for one frame ID, a token bucket on the frames'
+  bus timestamps. It refills one frame per ``GenMsgCycleTime`` up to ``burst_frames``; a frame
+  that finds the bucket empty is more than the cycle time allows (a second sender of the ID, a
+  flood). E2E cannot see such a sender when its CRC and own counter are valid (DESIGN.md §5).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
@@ -211,3 +216,36 @@ class AliveCounterCheck:
         if delta > self.max_delta:
             return CounterVerdict.WRONG_SEQUENCE
         return CounterVerdict.IN_SEQUENCE if delta == 1 else CounterVerdict.LOST
+
+
+class FrameRateCheck:
+    """Token bucket of one frame ID on bus timestamps (module docstring). ``take`` once per received
+    frame, oldest first; False when the frame is over the ID's budget."""
+
+    __slots__ = ("burst", "cycle_s", "last_s", "tokens")
+
+    def __init__(self, cycle_s: float, burst_frames: float) -> None:
+        if not cycle_s > 0:
+            raise ValueError(f"cycle time {cycle_s!r} s: must be > 0")
+        if not burst_frames >= 1:
+            raise ValueError(f"burst_frames {burst_frames!r}: must be >= 1")
+        self.cycle_s = cycle_s
+        self.burst = float(burst_frames)
+        self.tokens = self.burst
+        self.last_s = -math.inf
+
+    def reset(self) -> None:
+        """A full bucket (after a silence or a restart)."""
+        self.tokens = self.burst
+        self.last_s = -math.inf
+
+    def take(self, timestamp_s: float) -> bool:
+        elapsed_s = timestamp_s - self.last_s
+        if elapsed_s > 0.0:
+            tokens = self.tokens + elapsed_s / self.cycle_s
+            self.tokens = tokens if tokens < self.burst else self.burst
+            self.last_s = timestamp_s
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False

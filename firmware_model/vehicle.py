@@ -208,3 +208,31 @@ def load_max_sl_speed_rad_s(path: str | Path = DEFAULT_ACTUATOR_PATH) -> float:
     if key not in data:
         raise ConfigError(str(path), key, "missing")
     return build(_SpeedRating, {key: data[key]}, str(path)).max_output_speed_rpm * RPM_TO_RAD_S
+
+
+@dataclass(frozen=True)
+class _AccelRating:
+    gear_ratio: float = bounded(gt=0)
+    rotor_inertia_kg_m2: float = bounded(gt=0, unit="kg m^2")
+    link_inertia_kg_m2: float = bounded(ge=0, unit="kg m^2")
+    torque_n_m: float = bounded(gt=0, unit="N m")
+
+
+def load_max_sl_accel_rad_s2(path: str | Path = DEFAULT_ACTUATOR_PATH, limit_set: str = "peak") -> float:
+    """The SL's largest angular acceleration (rad/s²) from the actuator file: the limit set's torque
+    over the SL-side inertia N² J_rotor + J_link, with no load (an upper bound of what the drive can
+    do; the daemon slew-limits its speed command to it, since a faster change cannot be followed)."""
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "", "must be a mapping")
+    sets = data.get("limit_sets")
+    if not isinstance(sets, dict) or limit_set not in sets or not isinstance(sets[limit_set], dict):
+        raise ConfigError(str(path), f"limit_sets.{limit_set}", "missing")
+    keys = ("gear_ratio", "rotor_inertia_kg_m2", "link_inertia_kg_m2")
+    for key in keys:
+        if key not in data:
+            raise ConfigError(str(path), key, "missing")
+    if "torque_n_m" not in sets[limit_set]:
+        raise ConfigError(str(path), f"limit_sets.{limit_set}.torque_n_m", "missing")
+    r = build(_AccelRating, {**{k: data[k] for k in keys}, "torque_n_m": sets[limit_set]["torque_n_m"]}, str(path))
+    return r.torque_n_m / (r.gear_ratio ** 2 * r.rotor_inertia_kg_m2 + r.link_inertia_kg_m2)

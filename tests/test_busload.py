@@ -40,9 +40,9 @@ def test_one_frame_by_hand(db: Database) -> None:
 def test_default_configuration_within_limit(db: Database) -> None:
     result = bus_load(db)
     assert result.bitrate_bps == DEFAULT_BITRATE_BPS
-    # 1 ms frames: 115 + 95 + 115 + 125 bits; 10 ms heartbeat: 135 bits.
-    by_hand = (115 + 95 + 115 + 125) / 1e-3 / 1e6 + 135 / 10e-3 / 1e6
-    assert result.load_worst_case == pytest.approx(by_hand) == pytest.approx(0.4635)
+    # 1 ms frames: 115 + 95 + 115 + 125 bits; 10 ms heartbeat 135 bits and diagnosis 95 bits.
+    by_hand = (115 + 95 + 115 + 125) / 1e-3 / 1e6 + (135 + 95) / 10e-3 / 1e6
+    assert result.load_worst_case == pytest.approx(by_hand) == pytest.approx(0.473)
     assert result.load_worst_case <= LOAD_LIMIT
 
 
@@ -55,6 +55,7 @@ def test_2khz_rate_rescales_only_the_cycle_frames(db: Database) -> None:
     assert result.load_worst_case > 0.9
     cycles = {f.name: f.cycle_time_s for f in result.frames}
     assert cycles.pop("SAVGS_STATUS") == pytest.approx(0.010)
+    assert cycles.pop("SAVGS_DIAG") == pytest.approx(0.010)
     assert set(cycles.values()) == {0.0005}
 
 
@@ -91,9 +92,9 @@ def test_command_json(capsys: pytest.CaptureFixture[str]) -> None:
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"bitrate", "load_worst_case", "frames"}
     assert out["bitrate"] == DEFAULT_BITRATE_BPS
-    assert out["load_worst_case"] == pytest.approx(0.4635)
+    assert out["load_worst_case"] == pytest.approx(0.473)
     assert {r["name"] for r in out["frames"]} == {"SAVGS_CMD", "BODY_ACC", "WHEEL_NODE", "ACT_DRIVE",
-                                                  "SAVGS_STATUS"}
+                                                  "SAVGS_STATUS", "SAVGS_DIAG"}
     for row in out["frames"]:
         assert set(row) == {"name", "id", "dlc", "bits", "cycle_time_s", "load"}
 
@@ -102,7 +103,7 @@ def test_command_json_rate_and_bitrate(capsys: pytest.CaptureFixture[str]) -> No
     assert _run(["--json", "--rate-hz", "2000", "--bitrate", "2000000"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["bitrate"] == 2_000_000
-    assert out["load_worst_case"] == pytest.approx(0.91350 / 2)
+    assert out["load_worst_case"] == pytest.approx(0.92300 / 2)
 
 
 def test_command_table(capsys: pytest.CaptureFixture[str]) -> None:
@@ -112,7 +113,7 @@ def test_command_table(capsys: pytest.CaptureFixture[str]) -> None:
     body = [ln for ln in lines[1:] if not ln.startswith("-")]
     assert len({len(ln) for ln in body[:-1]}) == 1  # aligned columns
     assert any(ln.startswith("ACT_DRIVE") and "0x120" in ln for ln in body)
-    assert "46.35" in lines[-1] and "ok" in lines[-1]
+    assert "47.30" in lines[-1] and "ok" in lines[-1]
 
 
 @pytest.mark.parametrize("argv", [["--bitrate", "0"], ["--rate-hz", "-1"], ["--dbc", "/no/such.dbc"]])
@@ -151,9 +152,9 @@ def test_fd_network_within_limit_at_1_and_5_mbit() -> None:
     db = load_database(FD_DBC)
     result = bus_load(db, 1_000_000, data_bitrate_bps=5_000_000)
     assert result.fd and result.data_bitrate_bps == 5_000_000
-    # 1 ms: command 24 B (34 + 278 / 5 us) + four 20-byte corner frames; 10 ms: status 12 B (34 + 153 / 5).
-    by_hand = ((34 + 278 / 5) + 4 * (34 + 238 / 5)) / 1000 + (34 + 153 / 5) / 10_000
-    assert result.load_worst_case == pytest.approx(by_hand) == pytest.approx(0.42246)
+    # 1 ms: command 24 B (34 + 278 / 5 us) + four 20-byte corner frames; 10 ms: status 16 B (34 + 193 / 5).
+    by_hand = ((34 + 278 / 5) + 4 * (34 + 238 / 5)) / 1000 + (34 + 193 / 5) / 10_000
+    assert result.load_worst_case == pytest.approx(by_hand) == pytest.approx(0.42326)
     assert result.load_worst_case <= LOAD_LIMIT
     # SAE J2284-4's 500 kbit/s / 2 Mbit/s cannot carry it.
     assert bus_load(db, 500_000, data_bitrate_bps=2_000_000).load_worst_case > 0.9
@@ -182,7 +183,7 @@ def test_command_full_json(capsys: pytest.CaptureFixture[str]) -> None:
     out = json.loads(capsys.readouterr().out)
     assert {"fd", "bitrate", "data_bitrate", "load_worst_case", "buses", "frames"} <= set(out)
     assert (out["fd"], out["bitrate"], out["data_bitrate"]) == (True, 1_000_000, 5_000_000)
-    assert out["load_worst_case"] == pytest.approx(0.42246) and out["load_worst_case"] <= LOAD_LIMIT
+    assert out["load_worst_case"] == pytest.approx(0.42326) and out["load_worst_case"] <= LOAD_LIMIT
     assert len(out["buses"]) == 1
     bus = out["buses"][0]
     assert {"name", "fd", "bitrate", "data_bitrate", "load_worst_case", "frames"} <= set(bus)
@@ -207,7 +208,7 @@ def test_command_full_table(capsys: pytest.CaptureFixture[str]) -> None:
     lines = capsys.readouterr().out.splitlines()
     assert "1000000 bit/s / 5000000 bit/s data" in lines[0]
     assert any(ln.startswith("CORNER_RR") and "0x113" in ln and "81.6" in ln for ln in lines)
-    assert "42.25" in lines[-1] and "ok" in lines[-1]
+    assert "42.33" in lines[-1] and "ok" in lines[-1]
 
 
 @pytest.mark.parametrize("argv", [["--vehicle", "full", "--dbc", str(DEFAULT_DBC_PATH)],

@@ -211,8 +211,9 @@ def test_command_counter_every_cycle_and_status_every_tenth() -> None:
     assert counters == [k % 16 for k in range(45)]
     status_cycles = [k for k, (_, out) in enumerate(trace) if status_of(out) is not None]
     assert status_cycles == [0, 10, 20, 30, 40]
-    status_counters = [codec().decode(out[1]).counter for _, out in trace if len(out) == 2]
+    status_counters = [codec().decode(out[1]).counter for _, out in trace if len(out) > 1]
     assert status_counters == [0, 1, 2, 3, 4]
+    assert [codec().decode(out[2]).name for _, out in trace if len(out) > 1] == ["SAVGS_DIAG"] * 5
     first = status_of(trace[0][1])
     assert first["State"] == State.INIT and first["TimeoutBodyAcc"] == 1   # nothing received yet
     later = status_of(trace[40][1])
@@ -353,7 +354,8 @@ def test_command_is_clamped_and_clamps_are_reported(law_output: float, expected:
 
     rig = Rig(Fixed())
     rig.to_active()
-    _, out = rig.cycle()
+    ramp = math.ceil(abs(expected) / rig.core.slew_step_rad_s)   # the slew limit takes the command there
+    out = rig.run(ramp)[-1][1]
     assert cmd_of(out)["SlSpeedCmd_radps"] == pytest.approx(expected, abs=1e-3)
     clamped = abs(law_output) > SPEED_LIMIT
     assert (rig.core.summary()["cmd_clamped"] > 0) == clamped

@@ -59,10 +59,11 @@ def raw_frame(codec: Codec, name: str, counter: int, ts: float, **values: float)
 
 def feed(v: InputValidity, codec: Codec, name: str, n: int, start_counter: int = 0, t0: float = T0,
          **values: float) -> tuple[int, float]:
-    """``n`` in-sequence frames, one per period; returns the next counter and time."""
+    """``n`` in-sequence frames, one per period and cycle; returns the next counter and time."""
     c, t = start_counter, t0
     for _ in range(n):
         v.ingest(frame(codec, name, c, t, **values), t)
+        v.update(t)
         c, t = next_counter(c), t + PERIOD_S
     return c, t
 
@@ -73,9 +74,10 @@ def test_first_frame_only_synchronises_then_in_sequence_frames_are_used(codec: C
     assert not v.ingest(frame(codec, "BODY_ACC", 7, T0, SprungAccZ_mps2=1.0), T0)
     assert body.signals is None and not v.update(T0)
     assert v.ingest(frame(codec, "BODY_ACC", 8, T0 + PERIOD_S, SprungAccZ_mps2=2.0), T0 + PERIOD_S)
+    assert body.signals is None            # taken by the cycle's update, not by ingest
+    v.update(T0 + PERIOD_S)
     assert body.signals["SprungAccZ_mps2"] == pytest.approx(2.0)
     assert body.timestamp_s == T0 + PERIOD_S
-    v.update(T0 + PERIOD_S)
     assert body.valid
     assert not v.all_valid  # the other two inputs have never been received
     assert v.by_name["WHEEL_NODE"].window_timeout
@@ -96,6 +98,7 @@ def test_crc_failure_is_never_used_and_keeps_the_last_values(codec: Codec) -> No
     data[2] ^= 0x01          # payload bit flip, CRC byte untouched
     bad.data = data
     assert not v.ingest(bad, t)
+    v.update(t)
     body = v.by_name["BODY_ACC"]
     assert body.signals["SprungAccZ_mps2"] == pytest.approx(0.5)
     assert body.crc_faults == 1 and body.window_crc and body.error_count == 1
@@ -110,6 +113,7 @@ def test_frozen_counter_is_never_used_latches_and_times_out(codec: Codec) -> Non
     w = v.by_name["WHEEL_NODE"]
     for i in range(50):   # the node keeps sending new values under a frozen counter
         assert not v.ingest(frame(codec, "WHEEL_NODE", frozen, t, SuspDeflection_m=0.02 + 0.001 * i), t)
+        v.update(t)
         assert w.latched == (i >= ERROR_LIMIT - 1), i
         t += PERIOD_S
     assert w.signals["SuspDeflection_m"] == pytest.approx(0.01)
@@ -124,8 +128,10 @@ def test_counter_jump_is_a_fault_and_resynchronises(codec: Codec) -> None:
     a = v.by_name["ACT_DRIVE"]
     jumped = (c + 3) % 16
     assert not v.ingest(frame(codec, "ACT_DRIVE", jumped, t, SlAngle_rad=3.0), t)
+    v.update(t)
     assert a.counter_faults == 1 and a.signals["SlAngle_rad"] == pytest.approx(1.5)
     assert v.ingest(frame(codec, "ACT_DRIVE", next_counter(jumped), t + PERIOD_S, SlAngle_rad=2.0), t + PERIOD_S)
+    v.update(t + PERIOD_S)
     assert a.signals["SlAngle_rad"] == pytest.approx(2.0)
 
 
@@ -134,7 +140,9 @@ def test_lost_frame_tolerated_when_max_delta_allows_but_counted(codec: Codec) ->
     c, t = feed(v, codec, "ACT_DRIVE", 3)
     a = v.by_name["ACT_DRIVE"]
     assert v.ingest(frame(codec, "ACT_DRIVE", (c + 1) % 16, t, SlAngle_rad=2.5), t)
-    assert a.signals["SlAngle_rad"] == pytest.approx(2.5) and a.error_count == 1 and a.counter_faults == 0
+    assert a.error_count == 1
+    v.update(t)   # used: the clean cycle pays the health fault back
+    assert a.signals["SlAngle_rad"] == pytest.approx(2.5) and a.error_count == 0 and a.counter_faults == 0
 
 
 def test_out_of_range_value_is_never_used(codec: Codec) -> None:
@@ -143,6 +151,7 @@ def test_out_of_range_value_is_never_used(codec: Codec) -> None:
     bad = raw_frame(codec, "BODY_ACC", c, t, SprungAccZ_mps2=60.0)   # DBC range is ±50 m/s²
     assert codec.decode(bad).crc_ok and codec.decode(bad).out_of_range == ("SprungAccZ_mps2",)
     assert not v.ingest(bad, t)
+    v.update(t)
     body = v.by_name["BODY_ACC"]
     assert body.signals["SprungAccZ_mps2"] == pytest.approx(0.5)
     assert body.range_faults == 1 and body.window_range
@@ -172,8 +181,11 @@ def test_wrong_dlc_unknown_and_own_ids(codec: Codec) -> None:
 
 def test_timeout_boundary_from_the_frame_timestamp(codec: Codec) -> None:
     v = make_validity(codec)
-    for name in NOMINAL:
-        feed(v, codec, name, 2)
+    for k in range(2):   # every input once per cycle
+        t = T0 + k * PERIOD_S
+        for name in NOMINAL:
+            v.ingest(frame(codec, name, k, t), t)
+        v.update(t)
     last_ts = T0 + PERIOD_S
     timeout_s = TIMEOUT_PERIODS * PERIOD_S
     assert v.update(last_ts + timeout_s - 1e-9)
@@ -190,6 +202,7 @@ def test_error_hysteresis_latches_at_limit_and_recovers_at_level(codec: Codec) -
     # faults below the limit never latch; clean frames pay them back
     for _ in range(ERROR_LIMIT - 1):
         v.ingest(frame(codec, "BODY_ACC", (c - 1) % 16, t), t)   # repeated counter
+        v.update(t)
         t += PERIOD_S
     assert not body.latched and body.error_count == ERROR_LIMIT - 1
     c, t = feed(v, codec, "BODY_ACC", ERROR_LIMIT - 1, start_counter=c, t0=t)
@@ -197,6 +210,7 @@ def test_error_hysteresis_latches_at_limit_and_recovers_at_level(codec: Codec) -
     # the limit latches; the input stays invalid until the count is back at the recover level
     for _ in range(ERROR_LIMIT):
         v.ingest(frame(codec, "BODY_ACC", (c - 1) % 16, t), t)
+        v.update(t)
         t += PERIOD_S
     assert body.latched
     for i in range(ERROR_LIMIT):

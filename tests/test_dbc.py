@@ -31,9 +31,12 @@ EXAMPLES: dict[str, dict[str, float]] = {
                      "RangeFailBodyAcc": 0, "RangeFailWheel": 0, "RangeFailActDrive": 0,
                      "CmdClamped": 1, "WakeLateP99_us": 70, "WakeLateMax_us": 9400,
                      "SensorToCmdP99_us": 150, "OverrunCount": 201},
+    "SAVGS_DIAG": {"DriveFault": 1, "Masquerade": 0, "Overrun": 1, "OwnStall": 0, "FormatFailBodyAcc": 0,
+                   "FormatFailWheel": 1, "FormatFailActDrive": 0, "RateFailBodyAcc": 1, "RateFailWheel": 0,
+                   "RateFailActDrive": 0, "PlausFailBodyAcc": 0, "PlausFailWheel": 0, "PlausFailActDrive": 1},
 }
 EXPECTED_IDS = {"SAVGS_CMD": 0x080, "BODY_ACC": 0x100, "WHEEL_NODE": 0x110, "ACT_DRIVE": 0x120,
-                "SAVGS_STATUS": 0x300}
+                "SAVGS_STATUS": 0x300, "SAVGS_DIAG": 0x301}
 # AUTOSAR SWS CRC library check values of CRC8H2F (the profile 2 CRC): data -> CRC.
 CRC8H2F_CHECK = {"00000000": 0x12, "F20183": 0xC2, "0FAA0055": 0xC6, "00FF5511": 0x77,
                  "3322 55AABBCCDDEEFF": 0x11, "926B55": 0x33, "FFFFFFFF": 0x6C}
@@ -76,7 +79,8 @@ def test_contract_frames_ids_and_smallest_dlc(codec: Codec) -> None:
         assert spec.cycle_time_s is not None
         assert all(s.comment for s in msg.signals), f"{name}: every signal needs a comment"
     assert specs["SAVGS_STATUS"].cycle_time_s == pytest.approx(0.010)
-    assert {s.cycle_time_s for n, s in specs.items() if n != "SAVGS_STATUS"} == {0.001}
+    assert specs["SAVGS_DIAG"].cycle_time_s == pytest.approx(0.010)
+    assert {s.cycle_time_s for n, s in specs.items() if n not in ("SAVGS_STATUS", "SAVGS_DIAG")} == {0.001}
     nodes = {n.name for n in codec.database.nodes}
     assert {"SAVGS_ECU", "BODY_ACC_NODE", "WHEEL_NODE", "ACT_DRIVE_NODE"} <= nodes
 

@@ -78,7 +78,7 @@ class Harness:
                  make_law: Callable[[], ControlLaw], rx_indices: Sequence[int] | None = None) -> None:
         self.log, self.plan, self.codec, self.setup = log, plan, codec, setup
         self.make_law = make_law
-        own = {codec.frames[CMD_FRAME].frame_id, codec.frames[STATUS_FRAME].frame_id}
+        own = {codec.frames[f].frame_id for f in SHIPPED_NETWORK.output_frames}
         keep = list(rx_indices) if rx_indices is not None else [
             i for i, m in enumerate(log.messages)
             if setup.own_frames_received or m.arbitration_id not in own or m.is_extended_id]
@@ -93,7 +93,7 @@ class Harness:
         s = self.setup
         law = self.make_law()
         return EcuCore(s.ecu, self.codec, s.network, {c.name: law for c in s.network.corners}, rate_hz=s.rate_hz,
-                       exo_angle_deg=s.exo_angle_deg)
+                       exo_angle_deg=s.exo_angle_deg, own_frames_echoed=s.own_frames_received)
 
     def snapshot(self, core: EcuCore) -> EcuCore:
         """An independent copy of ``core`` (the codec shared)."""
