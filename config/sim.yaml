@@ -26,6 +26,13 @@ drive:
   # Modes (DBC SAVGS_CMD.Mode value table) in which the drive follows SlSpeedCmd_radps; in the
   # others it holds its angle (zero speed): the DBC's "holds its angle unless ACTIVE or DEGRADED".
   follow_modes: [ACTIVE, DEGRADED]
+  # Spoofed commands (sim_bridge/drive_link.py): more SAVGS_CMD frames than one per 1 ms (the DBC's
+  # GenMsgCycleTime) beyond this burst is a second sender. 8: the ECU sends the cycles it owes at
+  # once after a stall of up to 8 ms; a second sender at 3x drains it in 3 cycles, at 10x in 1.
+  rate_burst_frames: 8.0
+  # After a counter or rate fault the drive holds until this many consecutive clean commands: as the
+  # ECU's input hysteresis (config/daemon.yaml error_limit 5), an interleaving sender keeps it holding.
+  recover_commands: 5
 
 # RT setup of `savgs sim` (HIL; common/rt.py).
 realtime:

@@ -11,6 +11,13 @@ really had; one that arrives after that step was integrated acts from the next a
 the modes of ``follow_modes`` and holds (zero speed) otherwise. Watchdog: no valid command for
 ``watchdog_timeout_s`` (from the last valid frame's timestamp) -> zero speed, the SAVGS
 fail-safe (paper §1: the SL holds its angle); until the first valid command the drive holds too.
+
+Spoofed commands: a second sender of the command frame with a valid CRC and its own counter
+passes E2E on its own. The drive therefore also checks the command frame's rate
+(``dbc.e2e.FrameRateCheck``: one per GenMsgCycleTime, a burst of ``rate_burst_frames``) and
+treats the commands due at one plant step as one cycle: if any of them fails its counter or rate
+check, none of them acts, the drive holds (zero speed) and follows again only after
+``recover_commands`` consecutive clean commands (``fault_holds`` counts the faulty steps).
 """
 
 from __future__ import annotations
@@ -24,10 +31,10 @@ import can
 from common.config import ConfigError, bounded
 from dbc.codec import Codec
 from dbc.contract import CornerWiring, SignalRef
-from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict
+from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict, FrameRateCheck
 
 GRID_TOL_STEPS = 1e-6  # float slack, in plant steps, when an instant is mapped onto the step grid
-REJECT_REASONS = ("error", "crc", "range", "counter_repeated", "counter_sequence")
+REJECT_REASONS = ("error", "crc", "range", "counter_repeated", "counter_sequence", "rate")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +44,8 @@ class DriveCommandParams:
     watchdog_timeout_s: float = bounded(gt=0.0, unit="s")
     max_delta_counter: int = bounded(ge=1, lt=COUNTER_MODULO)
     follow_modes: tuple[str, ...]
+    rate_burst_frames: float = bounded(ge=1, unit="frames")    # FrameRateCheck bucket of the command frame
+    recover_commands: int = bounded(ge=1)                      # clean commands before following again
 
 
 @dataclasses.dataclass
@@ -46,6 +55,7 @@ class _Pending:
     counter: int
     mode: int
     speed_rad_s: float
+    rate_ok: bool = True
 
 
 class DriveLink:
@@ -58,7 +68,13 @@ class DriveLink:
         self._mode_ref = wiring.command["mode"]
         self._speed_ref = wiring.command["sl_speed_cmd_rad_s"]
         self._follow = _mode_codes(codec, self._mode_ref, params.follow_modes)
-        self._alive = AliveCounterCheck(params.max_delta_counter, codec.frame(self._mode_ref.frame).e2e.counter_modulo)
+        spec = codec.frame(self._mode_ref.frame)
+        self._alive = AliveCounterCheck(params.max_delta_counter, spec.e2e.counter_modulo)
+        if not spec.cycle_time_s:
+            raise ConfigError(codec.source, f"{spec.name}.GenMsgCycleTime", "missing: the drive's rate check needs it")
+        self._rate = FrameRateCheck(spec.cycle_time_s, params.rate_burst_frames)
+        self._clean_streak = params.recover_commands
+        self.fault_holds = 0
         self._pending: list[_Pending] = []
         self.omega_cmd_rad_s = 0.0
         self.live = False
@@ -87,18 +103,34 @@ class DriveLink:
             step = math.ceil(t_c / self.dt_s - GRID_TOL_STEPS)
             sig = decoded.signals
             batch.append(_Pending(step, t_c, int(decoded.counter), int(sig[self._mode_ref.signal]),
-                                  float(sig[self._speed_ref.signal])))
+                                  float(sig[self._speed_ref.signal]), self._rate.take(t_c)))
         if batch:
             self._pending.extend(batch)
             self._pending.sort(key=lambda p: (p.step, p.time_s))  # stable: arrival order among equals
 
     def prepare(self, k: int) -> None:
-        """Apply the commands due at plant step ``k``, then the watchdog."""
+        """Apply the commands due at plant step ``k`` (none if any of them is faulty), then the watchdog."""
+        due = []
+        fault = False
         while self._pending and self._pending[0].step <= k:
             cmd = self._pending.pop(0)
             if cmd.step < k:
                 self.late_commands += 1
-            if not self._counter_ok(cmd.counter):
+            if not cmd.rate_ok:
+                self.rejected["rate"] += 1
+                fault = True
+            elif not self._counter_ok(cmd.counter):
+                fault = True
+            else:
+                due.append(cmd)
+        if fault:
+            self.fault_holds += 1
+            self._clean_streak = 0
+            self.omega_cmd_rad_s = 0.0
+            due = []
+        for cmd in due:
+            self._clean_streak += 1
+            if self._clean_streak < self.params.recover_commands:
                 continue
             self.omega_cmd_rad_s = cmd.speed_rad_s if cmd.mode in self._follow else 0.0
             self.live = True
@@ -123,7 +155,7 @@ class DriveLink:
     def counts(self) -> dict[str, object]:
         return {"received": self.received_commands, "applied": len(self.log), "late": self.late_commands,
                 "rejected": dict(self.rejected), "ignored_frames": self.ignored_frames,
-                "watchdog_trips": len(self.trips)}
+                "watchdog_trips": len(self.trips), "fault_holds": self.fault_holds}
 
     def _counter_ok(self, counter: int) -> bool:
         verdict = self._alive.check(counter)

@@ -219,17 +219,46 @@ def test_corrupted_command_is_ignored(node, codec):
     assert node.link.rejected["crc"] == 1 and len(gt.cmd_step) == 1
 
 
-def test_repeated_counter_and_modes(node, codec):
-    commands = [cmd(codec, 10 * MS, 2.0, 5), cmd(codec, 11 * MS, -1.0, 5),  # repeated counter: stale
-                cmd(codec, 12 * MS, 1.5, 6, mode=SAFE),                     # valid, but SAFE: hold
-                cmd(codec, 13 * MS, 1.0, 7)]
-    run_ms(node, 15, commands)
+def test_repeated_counter_and_modes(node, codec, sim_cfg):
+    n = sim_cfg.drive.recover_commands
+    commands = [cmd(codec, 10 * MS, 2.0, 5), cmd(codec, 11 * MS, -1.0, 5)]     # repeated counter: stale
+    commands += [cmd(codec, (12 + i) * MS, 1.5, 6 + i, mode=SAFE) for i in range(n)]   # valid, but SAFE: hold
+    t_follow = (12 + n) * MS
+    commands += [cmd(codec, t_follow + i * MS, 1.0, 6 + n + i) for i in range(3)]
+    run_ms(node, 12 + n + 4, commands)
     gt = node.ground_truth()
-    assert node.link.rejected["counter_repeated"] == 1
-    k = [round(t / gt.dt_s) for t in (10 * MS, 12 * MS, 13 * MS)]
+    assert node.link.rejected["counter_repeated"] == 1 and node.link.fault_holds == 1
+    k = [round(t / gt.dt_s) for t in (10 * MS, 11 * MS, t_follow)]
     assert np.all(gt.omega_cmd_rad_s[k[0]:k[1]] == 2.0)
+    # the faulty step holds at once, and so do the clean SAFE commands after it
     assert np.all(gt.omega_cmd_rad_s[k[1]:k[2]] == 0.0) and np.all(gt.command_live[k[1]:k[2]])
     assert np.all(gt.omega_cmd_rad_s[k[2]:] == 1.0)
+
+
+def test_a_fault_holds_the_drive_until_enough_clean_commands(node, codec, sim_cfg):
+    n = sim_cfg.drive.recover_commands
+    commands = [cmd(codec, 10 * MS, 2.0, 5), cmd(codec, 11 * MS, 2.0, 9)]      # counter jump: a second sender
+    commands += [cmd(codec, (12 + i) * MS, 1.0, 10 + i) for i in range(n + 2)]
+    run_ms(node, 12 + n + 3, commands)
+    gt = node.ground_truth()
+    assert node.link.rejected["counter_sequence"] == 1
+    k_fault, k_back = round(11 * MS / gt.dt_s), round((12 + n - 1) * MS / gt.dt_s)
+    assert np.all(gt.omega_cmd_rad_s[k_fault:k_back] == 0.0)      # n - 1 clean commands: still holding
+    assert np.all(gt.omega_cmd_rad_s[k_back:] == 1.0)               # the n-th clean command acts
+
+
+def test_a_second_sender_at_3x_never_drives_the_actuator(node, codec):
+    """The ECU's commands (counter c, 0.5 rad/s) and a spoofer's (its own counter, 3 frames per ms, 14 rad/s)
+    interleave: every plant step sees a counter or rate fault, so the drive holds."""
+    commands = [cmd(codec, i * MS, 0.5, i) for i in range(10, 20)]
+    attack = [cmd(codec, i * MS + j * MS / 4, 14.0, 3 * i + j) for i in range(20, 60) for j in (1, 2, 3)]
+    commands += [cmd(codec, i * MS, 0.5, i) for i in range(20, 60)] + attack
+    run_ms(node, 61, commands)
+    gt = node.ground_truth()
+    k_attack = round(20 * MS / gt.dt_s)
+    assert np.all(gt.omega_cmd_rad_s[k_attack:] != 14.0)
+    assert np.max(np.abs(gt.omega_cmd_rad_s[k_attack:])) <= 0.5
+    assert node.link.rejected["rate"] > 0 and node.link.fault_holds > 0
 
 
 def test_watchdog_zeroes_speed_after_the_timeout_and_a_new_command_resumes(node, codec, sim_cfg):
