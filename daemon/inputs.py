@@ -18,14 +18,15 @@ Per received frame (``ingest``, oldest first), in this order:
    so the alive-counter state is left alone.
 4. Timestamp: non-finite, later than the cycle time plus ``future_tolerance_s``, or older
    than the last CRC-good frame -> ``time`` fault.
-5. Rate: ``dbc.e2e.FrameRateCheck`` on bus timestamps, one frame per GenMsgCycleTime with a
-   burst of ``rate_burst_frames`` -> ``rate`` fault (a second sender with a valid CRC and its own
-   counter, or a flood of the ID).
-6. Alive counter: the first frame after start, or after a silence longer than the
+5. Alive counter: the first frame after start, or after a silence longer than the
    timeout, only synchronises the counter and is not used (so a frozen counter is never
    used, not even once per restart). Afterwards the
    delta ``(counter - last) mod M`` must be in ``1..max_delta_counter``; delta 0
    (repeated/frozen) or a larger jump -> ``counter`` fault (a jump resynchronises).
+6. Rate: ``dbc.e2e.FrameRateCheck`` on bus timestamps, one frame per GenMsgCycleTime with a
+   burst of ``rate_burst_frames`` -> ``rate`` fault (a second sender with a valid CRC and its own
+   counter, or a flood of the ID). Checked after the counter has seen the frame, so a sender's
+   burst costs one fault per excess frame, not a counter fault after it as well.
 7. Range: a signal outside its DBC range (``Decoded.out_of_range``) -> ``range`` fault.
 8. Plausibility (``daemon.plausibility``, per signal role): ``reject`` -> ``plausibility``
    fault; ``degrade`` -> the values are kept but the input is invalid while they say so;
@@ -223,13 +224,13 @@ class InputValidity:
         state.seen_timestamp_s = timestamp_s
         if gap_s > state.timeout_s:
             state.alive.reset()
+        verdict = state.alive.check(decoded.counter)
         rate = state.rate
-        if rate is not None and not rate.take(timestamp_s):
+        if rate is not None and not rate.take(timestamp_s):   # after the counter: a burst is one fault each
             state.rate_faults += 1
             state.window_rate = True
             self._fault(state)
             return False
-        verdict = state.alive.check(decoded.counter)
         if verdict is CounterVerdict.SYNC:   # first frame, or first after a timeout: never used
             return False
         if verdict is CounterVerdict.REPEATED or verdict is CounterVerdict.WRONG_SEQUENCE:

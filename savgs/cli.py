@@ -50,7 +50,7 @@ COMMANDS = (
             "write or check the Tables 1-2 regression reference (MIL)"),
     Command("sweep", "savgs.commands.sweep", "Fig. 24: sweep of the constant exogenous SL command"),
     Command("daemon", "savgs.commands.daemon", "run the SAVGS ECU daemon on the CAN bus"),
-    Command("bench", "savgs.commands.bench", "benchmarks (timing)"),
+    Command("bench", "savgs.commands.bench", "benchmarks (timing, faults, soak)"),
     Command("record", "savgs.commands.record", "record a bus, a HIL or a SIL run to .log/.asc/.blf with metadata"),
     Command("replay", "savgs.commands.replay", "replay a recorded log through the daemon and compare its commands"),
 )

@@ -12,8 +12,8 @@ never reaches the machine's network.
 The inner orchestrator starts the daemon, then the simulator; optionally records every frame
 on the bus (python-can's candump ``.log`` writer; with it the daemon records what it consumed,
 ``daemon --record``, into ``daemon_frames.log``) and injects faults (kill the simulator at
-t, restart it at t'); when the simulator is done it stops the daemon with SIGTERM and waits
-for its summary.
+t, restart it at t'; stop the daemon with SIGSTOP for a while, timed from its first command);
+when the simulator is done it stops the daemon with SIGTERM and waits for its summary.
 """
 
 from __future__ import annotations
@@ -70,6 +70,11 @@ class HilPlan:
     restart_sim_at_s: float | None = None
     timeout_s: float = 300.0
     sim_frame_ids: list[int] = field(default_factory=list)
+    # SIGSTOP the daemon at this time (s) after its first command on the bus (one of
+    # ``daemon_frame_ids``; needs the recording) for ``stop_daemon_for_s``, then SIGCONT.
+    stop_daemon_at_s: float | None = None
+    stop_daemon_for_s: float = 0.0
+    daemon_frame_ids: list[int] = field(default_factory=list)
 
 
 def vcan_up(channel: str = "vcan0") -> bool:
@@ -160,20 +165,31 @@ def run_plan(plan: HilPlan) -> int:
     daemon = sim = None
     recorder = notifier = bus = None
     first_frame: _FirstFrame | None = None
+    first_command: _FirstFrame | None = None
     status: dict[str, Any] = {"sim_exit": None, "daemon_exit": None, "sim_restart_exit": None}
     try:
         if plan.record_path:
             bus = can.Bus(**plan.bus_kwargs)
             recorder = can.Logger(plan.record_path)
             first_frame = _FirstFrame(plan.sim_frame_ids)
-            notifier = can.Notifier(bus, [recorder, first_frame])
+            first_command = _FirstFrame(plan.daemon_frame_ids)
+            notifier = can.Notifier(bus, [recorder, first_frame, first_command])
             time.sleep(RECORDER_START_S)
         daemon = subprocess.Popen(plan.daemon_cmd, stdout=subprocess.DEVNULL, stderr=logs["daemon"])
         sim = subprocess.Popen(plan.sim_cmd, stdout=subprocess.DEVNULL, stderr=logs["sim"])
         t_start = time.monotonic()
-        killed = restarted = False
+        killed = restarted = stopped = False
         deadline = t_start + plan.timeout_s + STARTUP_GRACE_S
         while time.monotonic() < deadline and daemon.poll() is None:
+            t_cmd = None if first_command is None else first_command.at_s
+            if (plan.stop_daemon_at_s is not None and not stopped and t_cmd is not None
+                    and time.monotonic() - t_cmd >= plan.stop_daemon_at_s):
+                status["daemon_stopped_s"] = time.time()
+                os.kill(daemon.pid, signal.SIGSTOP)
+                time.sleep(plan.stop_daemon_for_s)
+                os.kill(daemon.pid, signal.SIGCONT)
+                status["daemon_continued_s"] = time.time()
+                stopped = True
             t_faults = t_start if first_frame is None else first_frame.at_s
             elapsed = -math.inf if t_faults is None else time.monotonic() - t_faults
             if plan.kill_sim_at_s is not None and not killed and elapsed >= plan.kill_sim_at_s:
@@ -260,14 +276,22 @@ class HilRequest:
     kill_sim_at_s: float | None = None
     restart_sim_at_s: float | None = None
     # Another program in the simulator's place (fault injection, replay): "{bus_yaml}" in it is
-    # replaced by the run's bus config.
+    # replaced by the run's bus config, "{workdir}" by the run's directory.
     sim_cmd_template: tuple[str, ...] | None = None
+    stop_daemon_at_s: float | None = None     # SIGSTOP the daemon this long after its first command (needs record)
+    stop_daemon_for_s: float = 0.0
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
     """IDs of the frames the simulator sends (its network's input frames)."""
     codec, network = load_contract(load_sim_config(sim_config).files.network)
     return [codec.frames[f].frame_id for f in network.input_frames]
+
+
+def _command_frame_ids(sim_config: str | Path) -> list[int]:
+    """IDs of the daemon's command frames."""
+    codec, network = load_contract(load_sim_config(sim_config).files.network)
+    return [codec.frames[f].frame_id for f in network.command_frames]
 
 
 def _cli(*args: str) -> list[str]:
@@ -295,7 +319,7 @@ def run_hil(req: HilRequest) -> HilRun:
 
     def sim_cmd(out_dir: str) -> list[str]:
         if req.sim_cmd_template is not None:
-            return [a.replace("{bus_yaml}", str(bus_yaml)) for a in req.sim_cmd_template]
+            return [a.replace("{bus_yaml}", str(bus_yaml)).replace("{workdir}", str(work)) for a in req.sim_cmd_template]
         cmd = _cli("sim", "--sim-config", req.sim_config, "--scenario", req.scenario, "--bus-config", str(bus_yaml),
                    "--duration", repr(req.duration_s), "--out", str(work / out_dir))
         if req.seed is not None:
@@ -313,7 +337,8 @@ def run_hil(req: HilRequest) -> HilRun:
                    kill_sim_at_s=req.kill_sim_at_s,
                    restart_sim_cmd=sim_cmd("sim_restart") if req.restart_sim_at_s is not None else None,
                    restart_sim_at_s=req.restart_sim_at_s, timeout_s=req.duration_s * 3 + STARTUP_GRACE_S,
-                   sim_frame_ids=_sensor_frame_ids(req.sim_config))
+                   sim_frame_ids=_sensor_frame_ids(req.sim_config), stop_daemon_at_s=req.stop_daemon_at_s,
+                   stop_daemon_for_s=req.stop_daemon_for_s, daemon_frame_ids=_command_frame_ids(req.sim_config))
     status = launch(plan, isolated=bus == "isolated")
     inner = _read_json(work / "inner.json", "the inner orchestrator's status")
     summary = _read_json(work / "daemon_summary.json", "the daemon summary")

@@ -11,8 +11,10 @@ as the CPU allows, with zero computation or wire delay (those are what HIL adds)
 
 from __future__ import annotations
 
+import contextlib
 import time
 import uuid
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,9 +46,14 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
 
 
 def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: FirmwareController,
-            exo_angle_deg: float, listener: can.Listener | None = None) -> SilResult:
+            exo_angle_deg: float, listener: can.Listener | None = None,
+            third_node: Callable[[float], Sequence[can.Message]] | None = None,
+            on_cycle: Callable[[float, EcuCore, Sequence[can.Message]], None] | None = None) -> SilResult:
     """Run ``node``'s scenario to its end with the ECU cycle in the loop. ``listener`` (e.g. a
-    ``can.Logger``: ``savgs record --sil``) is given every frame put on the bus, in bus order."""
+    ``can.Logger``: ``savgs record --sil``) is given every frame put on the bus, in bus order.
+    ``third_node(now_s)``: frames another node (a fault injector) puts on the bus each period,
+    after the simulator's and before the ECU drains; ``on_cycle(now_s, ecu, out)`` sees each
+    ECU cycle's output."""
     network = resolve_network(codec, daemon_cfg.network_path)
     ecu = EcuCore(daemon_cfg.ecu, codec, network, {c.name: law for c in network.corners}, rate_hz=daemon_cfg.rate_hz,
                   exo_angle_deg=exo_angle_deg)
@@ -56,7 +63,9 @@ def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: Firmware
     period_s = 1.0 / daemon_cfg.rate_hz
     end_s = node.end_time_s
     to_ecu = to_sim = 0
-    with can.Bus(**options) as sim_bus, can.Bus(**options) as ecu_bus:
+    with contextlib.ExitStack() as stack:
+        sim_bus, ecu_bus = stack.enter_context(can.Bus(**options)), stack.enter_context(can.Bus(**options))
+        other_bus = stack.enter_context(can.Bus(**options)) if third_node is not None else None
         t0 = time.perf_counter()
         k = 0
         while (now_s := k * period_s) <= end_s:
@@ -65,7 +74,14 @@ def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: Firmware
                 to_ecu += 1
                 if listener is not None:
                     listener.on_message_received(frame)
-            for frame in ecu.cycle(now_s, _drain(ecu_bus)):
+            if other_bus is not None and third_node is not None:
+                for frame in third_node(now_s):
+                    other_bus.send(frame)
+                _drain(other_bus)
+            out = ecu.cycle(now_s, _drain(ecu_bus))
+            if on_cycle is not None:
+                on_cycle(now_s, ecu, out)
+            for frame in out:
                 ecu_bus.send(frame)
                 to_sim += 1
                 if listener is not None:

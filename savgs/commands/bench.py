@@ -1,10 +1,14 @@
-"""``savgs bench timing``: daemon timing against cyclictest in the same run (DESIGN.md §8).
+"""``savgs bench timing|faults|soak``: the benchmarks of DESIGN.md §8.
 
-One job: parse the command line into a ``savgs.bench.timing.BenchRequest``, run it, and print
-either a short table or, with ``--json``, the one JSON object of DESIGN.md §8 (``rate_hz``,
-``cycles``, ``wake_late_us``, ``miss_per_million``, ``sensor_to_command_us``, ``cpu_percent``,
-``baseline``, ``ratio_p99``, plus ``acceptance``, ``daemon``, ``sim``, ``bench``). A refused
-request (bus load > 100 %, spin without RT priority, bad phase, ...) is one line, exit 2.
+One job: parse the command line into the bench's request, run it, and print either a short table
+or, with ``--json``, the one JSON object of DESIGN.md §8. ``timing`` (``savgs.bench.timing``):
+daemon timing against cyclictest in the same run (``rate_hz``, ``cycles``, ``wake_late_us``,
+``miss_per_million``, ``sensor_to_command_us``, ``cpu_percent``, ``baseline``, ``ratio_p99``, plus
+``acceptance``, ``daemon``, ``sim``, ``bench``). ``faults`` (``savgs.bench.faults``): the input
+fault matrix on a real bus (``cases``, ``all_passed``; exit 1 unless all pass). ``soak``
+(``savgs.bench.soak``): a long HIL road run (``rss_growth_bytes``, ``fd_growth``, ``overruns``,
+``state_changes``). A refused request is one line, exit 2. The bench modules are imported only
+when their bench runs.
 """
 
 from __future__ import annotations
@@ -31,8 +35,9 @@ BUSES = ("isolated", "vcan0", "auto")
 
 
 def add_parser(subparsers: Any) -> None:
-    p = subparsers.add_parser("bench", help="benchmarks (timing)",
-                              description="benchmarks; timing: the daemon against cyclictest in the same run")
+    p = subparsers.add_parser("bench", help="benchmarks (timing, faults, soak)",
+                              description="benchmarks; timing: the daemon against cyclictest in the same run; "
+                              "faults: the input fault matrix on a real bus; soak: a long HIL run")
     sub = p.add_subparsers(dest="bench", required=True, metavar="BENCH")
     t = sub.add_parser("timing", help="daemon wake-up lateness, sensor-to-command and CPU vs cyclictest",
                        description="daemon timing against cyclictest measured in the same run")
@@ -58,6 +63,28 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     t.add_argument("--json", action="store_true", help="one JSON object on stdout")
     t.set_defaults(func=run)
+    f = sub.add_parser("faults", help="input fault matrix on a real bus: detection, reaction, recovery",
+                       description="every input fault of the contract against the real daemon on a real bus")
+    f.add_argument("--case", action="append", metavar="NAME",
+                   help="run only this case (repeatable; default: every case)")
+    f.add_argument("--out", metavar="DIR", help="keep each case's logs here (default: a temporary directory)")
+    f.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), metavar="PATH", help="daemon YAML")
+    f.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), metavar="PATH", help="simulator node YAML")
+    f.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), metavar="PATH", help="bus YAML")
+    f.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    f.set_defaults(func=run_faults)
+    k = sub.add_parser("soak", help="long HIL road run: memory, descriptors, overruns, state changes",
+                       description="a long HIL road run watching the daemon's memory and descriptors")
+    k.add_argument("--duration", type=float, default=600.0, metavar="S", help="seconds of the run (default 600)")
+    k.add_argument("--warmup", type=float, default=30.0, metavar="S",
+                   help="seconds before the memory baseline is taken (default 30)")
+    k.add_argument("--scenario", default="road_a", metavar="NAME", help="road scenario (default road_a)")
+    k.add_argument("--out", metavar="DIR", help="keep the run's files here (default: a temporary directory)")
+    k.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), metavar="PATH", help="daemon YAML")
+    k.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), metavar="PATH", help="simulator node YAML")
+    k.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), metavar="PATH", help="bus YAML")
+    k.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    k.set_defaults(func=run_soak)
 
 
 def _fmt(d: dict[str, float]) -> str:
@@ -95,4 +122,43 @@ def run(args: argparse.Namespace) -> int:
         emit_json(report)
     else:
         print_table(report)
+    return 0
+
+
+def run_faults(args: argparse.Namespace) -> int:
+    from savgs.bench.faults import FaultsRequest
+    from savgs.bench.faults import run_faults as run_matrix
+
+    req = FaultsRequest(cases=tuple(args.case) if args.case else None,
+                        out_dir=Path(args.out) if args.out else None, daemon_config=Path(args.daemon_config),
+                        sim_config=Path(args.sim_config), bus_config=Path(args.bus_config))
+    report = run_matrix(req)
+    if args.json:
+        emit_json(report)
+    else:
+        for row in report["cases"]:
+            print(f"{row['name']:28s} {row['bus']:9s} detected {row['detected_ms']} ms  safe {row['safe_ms']} ms  "
+                  f"recovered {row['recovered_ms']} ms  max |speed| {row['max_abs_speed_radps']} rad/s  "
+                  f"used {row['faulty_frames_used']}  {'PASS' if row['passed'] else 'FAIL'}")
+        print(f"all passed: {report['all_passed']}")
+    return 0 if report["all_passed"] else 1
+
+
+def run_soak(args: argparse.Namespace) -> int:
+    from savgs.bench.soak import SoakError, SoakRequest
+    from savgs.bench.soak import run_soak as run_long
+
+    req = SoakRequest(duration_s=args.duration, warmup_s=args.warmup, scenario=args.scenario,
+                      out_dir=Path(args.out) if args.out else None, daemon_config=Path(args.daemon_config),
+                      sim_config=Path(args.sim_config), bus_config=Path(args.bus_config))
+    try:
+        report = run_long(req)
+    except SoakError as exc:
+        raise UserError(str(exc)) from None
+    if args.json:
+        emit_json(report)
+    else:
+        print(f"soak {report['duration_s']:.0f} s: RSS growth {report['rss_growth_bytes']} B after warm-up, "
+              f"fd growth {report['fd_growth']}, overruns {report['overruns']}, state changes "
+              f"{report['state_changes']}")
     return 0
