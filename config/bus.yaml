@@ -5,7 +5,7 @@
 
 # bit/s. vcan0, udp_multicast and virtual have no bitrate (no arbitration, no wire time):
 # it only sizes the bus-load budget (`savgs busload`). 1 Mbit/s keeps the 1 ms frames at
-# ~46 % worst case (limit 50 %); 500 kbit/s would be ~93 %. Must equal
+# ~47 % worst case with the 10 ms status and diagnosis frames (limit 50 %); 500 kbit/s would be ~93 %. Must equal
 # dbc.busload.DEFAULT_BITRATE_BPS (a test checks it).
 bitrate: 1000000
 

@@ -5,7 +5,7 @@
 #
 # The network (dbc/savgs_fd.dbc, measured by `savgs busload --vehicle full`):
 # - One CAN FD bus at 1 Mbit/s arbitration / 5 Mbit/s data with bit-rate switch (bus_full.yaml):
-#   42.2 % worst case. An FD frame's arbitration phase, CRC delimiter, ACK, EOF and IFS (34 bits
+#   42.3 % worst case. An FD frame's arbitration phase, CRC delimiter, ACK, EOF and IFS (34 bits
 #   worst case) run at the nominal rate whatever its length: 34 us at 1 Mbit/s, 68 us at
 #   500 kbit/s. With one frame per node per 1 ms cycle that fixed cost decides. Worst-case loads
 #   of the alternatives (dbc.busload.fd_frame_bits_worst_case, same frame contents, 4 SecOC bytes):

@@ -100,8 +100,9 @@ class OutputAdapter:
             inp.clear_window()
         st[self._clamped_sig] = int(clamped)
         timing = self._timing.status if self._timing is not None else NO_STATUS_TIMING
-        overrun = timing.overrun_count != self._last_overruns
-        self._last_overruns = timing.overrun_count
+        overruns = getattr(self._timing, "overruns", timing.overrun_count)   # live count, not the last window's
+        overrun = overruns != self._last_overruns
+        self._last_overruns = overruns
         for (d, sig), bit in zip(self._ecu_bits, (drive, masquerade, overrun, own_stall), strict=True):
             d[sig] = int(bit)
         top = self._status_max

@@ -75,6 +75,8 @@ class HilPlan:
     stop_daemon_at_s: float | None = None
     stop_daemon_for_s: float = 0.0
     daemon_frame_ids: list[int] = field(default_factory=list)
+    record_ids: list[int] | None = None     # record only these frame IDs (None: every frame)
+    sample_every_s: float | None = None     # sample the daemon's RSS and open descriptors (soak)
 
 
 def vcan_up(channel: str = "vcan0") -> bool:
@@ -169,7 +171,9 @@ def run_plan(plan: HilPlan) -> int:
     status: dict[str, Any] = {"sim_exit": None, "daemon_exit": None, "sim_restart_exit": None}
     try:
         if plan.record_path:
-            bus = can.Bus(**plan.bus_kwargs)
+            filters = None if plan.record_ids is None else [{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                                                             for i in plan.record_ids]
+            bus = can.Bus(**plan.bus_kwargs, can_filters=filters)
             recorder = can.Logger(plan.record_path)
             first_frame = _FirstFrame(plan.sim_frame_ids)
             first_command = _FirstFrame(plan.daemon_frame_ids)
@@ -180,7 +184,14 @@ def run_plan(plan: HilPlan) -> int:
         t_start = time.monotonic()
         killed = restarted = stopped = False
         deadline = t_start + plan.timeout_s + STARTUP_GRACE_S
+        samples: list[list[float]] = []
+        next_sample = t_start
         while time.monotonic() < deadline and daemon.poll() is None:
+            if plan.sample_every_s is not None and time.monotonic() >= next_sample:
+                sample = process_sample(daemon.pid)
+                if sample is not None:
+                    samples.append([time.monotonic() - t_start, *sample])
+                next_sample += plan.sample_every_s
             t_cmd = None if first_command is None else first_command.at_s
             if (plan.stop_daemon_at_s is not None and not stopped and t_cmd is not None
                     and time.monotonic() - t_cmd >= plan.stop_daemon_at_s):
@@ -203,6 +214,8 @@ def run_plan(plan: HilPlan) -> int:
             elif sim.poll() is not None and not (killed and restart_pending):
                 break
             time.sleep(POLL_S)
+        if plan.sample_every_s is not None:
+            status["daemon_samples"] = samples
         key = "sim_restart_exit" if restarted else "sim_exit"
         status[key] = sim.wait(timeout=STOP_GRACE_S) if sim.poll() is not None else reap(sim, grace_s=STOP_GRACE_S)
         status["daemon_exit"] = daemon.returncode if daemon.poll() is not None else reap(daemon, grace_s=STOP_GRACE_S)
@@ -219,6 +232,19 @@ def run_plan(plan: HilPlan) -> int:
             fh.close()
     write_text(workdir / "inner.json", json.dumps(status))
     return 0 if status["daemon_exit"] == 0 and status["sim_exit"] in (0, None) else 1
+
+
+PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")
+
+
+def process_sample(pid: int) -> tuple[int, int] | None:
+    """(resident set size [bytes], open file descriptors) of process ``pid`` (None once it is gone)."""
+    try:
+        rss_pages = int(Path(f"/proc/{pid}/statm").read_text().split()[1])
+        fds = len(os.listdir(f"/proc/{pid}/fd"))
+    except (OSError, ValueError, IndexError):
+        return None
+    return rss_pages * PAGE_BYTES, fds
 
 
 def _interrupt(signum: int, frame: Any) -> None:
@@ -280,12 +306,22 @@ class HilRequest:
     sim_cmd_template: tuple[str, ...] | None = None
     stop_daemon_at_s: float | None = None     # SIGSTOP the daemon this long after its first command (needs record)
     stop_daemon_for_s: float = 0.0
+    record_daemon: bool = True                # with record: the daemon's own consumption log too
+    record_frames: tuple[str, ...] | None = None   # with record: only these frames on the bus log (None: all)
+    sample_every_s: float | None = None       # sample the daemon's RSS and descriptors into inner.json
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
     """IDs of the frames the simulator sends (its network's input frames)."""
     codec, network = load_contract(load_sim_config(sim_config).files.network)
     return [codec.frames[f].frame_id for f in network.input_frames]
+
+
+def _frame_ids(sim_config: str | Path, names: tuple[str, ...] | None) -> list[int] | None:
+    if names is None:
+        return None
+    codec, _ = load_contract(load_sim_config(sim_config).files.network)
+    return [codec.frames[n].frame_id for n in names]
 
 
 def _command_frame_ids(sim_config: str | Path) -> list[int]:
@@ -329,7 +365,7 @@ def run_hil(req: HilRequest) -> HilRun:
         return cmd
 
     record_path = work / "bus.log" if req.record else None
-    daemon_record_path = work / DAEMON_RECORD_NAME if req.record else None
+    daemon_record_path = work / DAEMON_RECORD_NAME if req.record and req.record_daemon else None
     if daemon_record_path is not None:
         daemon_cmd += ["--record", str(daemon_record_path)]
     plan = HilPlan(daemon_cmd=daemon_cmd, sim_cmd=sim_cmd("sim"), workdir=str(work), setup_lo=bus == "isolated",
@@ -338,7 +374,8 @@ def run_hil(req: HilRequest) -> HilRun:
                    restart_sim_cmd=sim_cmd("sim_restart") if req.restart_sim_at_s is not None else None,
                    restart_sim_at_s=req.restart_sim_at_s, timeout_s=req.duration_s * 3 + STARTUP_GRACE_S,
                    sim_frame_ids=_sensor_frame_ids(req.sim_config), stop_daemon_at_s=req.stop_daemon_at_s,
-                   stop_daemon_for_s=req.stop_daemon_for_s, daemon_frame_ids=_command_frame_ids(req.sim_config))
+                   stop_daemon_for_s=req.stop_daemon_for_s, daemon_frame_ids=_command_frame_ids(req.sim_config),
+                   record_ids=_frame_ids(req.sim_config, req.record_frames), sample_every_s=req.sample_every_s)
     status = launch(plan, isolated=bus == "isolated")
     inner = _read_json(work / "inner.json", "the inner orchestrator's status")
     summary = _read_json(work / "daemon_summary.json", "the daemon summary")

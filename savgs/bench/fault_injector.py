@@ -9,7 +9,7 @@ daemon slow to start on a loaded machine still meets the fault in ACTIVE. Faulty
 tell whether a faulty value ever reached the control law.
 
 Faults (``FAULTS``): ``none``; ``silence`` (no input frame at all); ``crc`` (a payload bit of
-BODY_ACC flipped after the CRC); ``counter_frozen``; ``counter_jump`` (+3 per frame); ``dlc``
+BODY_ACC flipped after the CRC); ``counter_frozen`` (each faulty frame repeats the last good counter); ``counter_jump`` (+3 per frame); ``dlc``
 (BODY_ACC one byte long); ``range`` (BODY_ACC raw code beyond the DBC range, valid CRC);
 ``masquerade_<N>x`` (a second BODY_ACC sender with a valid CRC and its own counter, N frames per
 period between the real node's); ``spoof_cmd`` (a second SAVGS_CMD sender, one per period, valid
@@ -48,6 +48,7 @@ DEFAULT_SPRUNG_ACC_M_S2 = 1.0  # constant input: the controller answers with a n
 EXO_OFFSET_DEG = 90.0          # the SL sits at the exogenous command
 OUT_OF_RANGE_RAW = 0x7FFF      # 65.5 m/s² at 0.002 m/s² per bit, beyond the DBC's ±50
 TAIL_S = 1.0                   # valid traffic after the window: the daemon recovers on record
+COUNTER_JUMP = 3               # counter_jump: each faulty frame's counter 3 ahead of the last
 ATTACK_ACC_M_S2 = 37.5         # the marker a faulty BODY_ACC frame carries (nominal: 0..1 m/s²)
 ATTACK_SPEED_RAD_S = 14.0      # a spoofed command's speed (the clamp is 14.346 rad/s)
 ANGLE_STEP_RAD = 0.5           # angle_rate: ±0.5 rad between two 1 ms frames (500 rad/s)
@@ -124,7 +125,12 @@ class Injector:
                     sig["SlAngle_rad"] = NOMINAL_ANGLE_RAD + ANGLE_MARK_RAD
                     sig["DriveEnabled" if fault == "drive_disabled" else "OverTemp"] = (
                         0 if fault == "drive_disabled" else 1)
-            data = bytearray(codec.encode_data(name, sig, self.counters[name]))
+            if body_fault and fault == "counter_jump":   # the faulty frame itself is out of sequence
+                self.counters[name] = (self.counters[name] + COUNTER_JUMP - 1) % 16
+            counter = self.counters[name]
+            if body_fault and fault == "counter_frozen":  # the faulty frame repeats the last good one's counter
+                counter = (counter - 1) % 16
+            data = bytearray(codec.encode_data(name, sig, counter))
             if body_fault:
                 if fault == "crc":
                     data[2] ^= 0x01
@@ -133,10 +139,8 @@ class Injector:
                 elif fault == "range":
                     data[2:4] = OUT_OF_RANGE_RAW.to_bytes(2, "little")
                     data = bytearray(codec.frame(name).e2e.protect(bytes(data),
-                                                                   codec.frame(name).data_ids[self.counters[name]]))
-            if body_fault and fault == "counter_jump":
-                self.counters[name] = (self.counters[name] + 3) % 16
-            elif not (body_fault and fault == "counter_frozen"):
+                                                                   codec.frame(name).data_ids[counter]))
+            if not (body_fault and fault == "counter_frozen"):
                 self.counters[name] = next_counter(self.counters[name])
             out.append(self._frame(name, data))
             bad += body_fault or drive_fault

@@ -1,0 +1,139 @@
+"""``savgs bench soak``: a long HIL road run that watches the daemon for leaks and unexplained state
+changes.
+
+One job: run ``savgs daemon`` and ``savgs sim`` on a road scenario for ``duration_s`` on the isolated
+bus (``savgs.hil``), sample the daemon's resident memory and open descriptors every
+``SAMPLE_EVERY_S`` from the inner orchestrator (``/proc/<pid>``), record only the daemon's status
+and diagnosis frames (10 ms), and report DESIGN.md §8's keys: ``rss_growth_bytes`` (last sample
+minus the first sample at or after ``warmup_s`` from the daemon's start: start-up imports, JIT and
+the first histogram pages are not a leak), ``fd_growth`` (the same for descriptors), ``overruns``
+(the daemon's skipped-deadline count) and ``state_changes`` (its state-machine transitions). Each
+state change is explained by the fault bits of the status frames around it (``explained_by``:
+cause -> status windows naming it); ``unexplained_state_windows`` counts status windows that report
+a state other than ACTIVE with no cause bit in them or the window before.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import tempfile
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dbc.codec import load_codec
+from savgs.paths import (
+    DEFAULT_BUS_CONFIG,
+    DEFAULT_CONTROLLER_CONFIG,
+    DEFAULT_DAEMON_CONFIG,
+    DEFAULT_SIM_CONFIG,
+    DEFAULT_VEHICLE_CONFIG,
+)
+
+SAMPLE_EVERY_S = 1.0
+STATUS_FRAMES = ("SAVGS_STATUS", "SAVGS_DIAG")
+NOT_CAUSES = frozenset({"State", "CmdClamped", "WakeLateP99_us", "WakeLateMax_us", "SensorToCmdP99_us",
+                        "OverrunCount"})
+
+
+class SoakError(RuntimeError):
+    """The soak could not run (one line)."""
+
+
+@dataclass(frozen=True)
+class SoakRequest:
+    duration_s: float
+    warmup_s: float = 30.0
+    scenario: str = "road_a"
+    out_dir: Path | None = None
+    daemon_config: Path = DEFAULT_DAEMON_CONFIG
+    sim_config: Path = DEFAULT_SIM_CONFIG
+    bus_config: Path = DEFAULT_BUS_CONFIG
+    controller_config: Path = DEFAULT_CONTROLLER_CONFIG
+    vehicle_config: Path = DEFAULT_VEHICLE_CONFIG
+
+
+def growth(samples: list[list[float]], warmup_s: float, column: int) -> int:
+    """Last sample minus the first at or after ``warmup_s`` (column 1: RSS bytes, 2: descriptors)."""
+    after = [s for s in samples if s[0] >= warmup_s]
+    if len(after) < 2:
+        raise SoakError(f"fewer than 2 daemon samples after the {warmup_s:g} s warm-up: run longer")
+    return int(after[-1][column] - after[0][column])
+
+
+def explain(status_log: Path) -> dict[str, Any]:
+    """Cause bits of the daemon's status windows, and the non-ACTIVE windows no bit explains."""
+    codec = load_codec()
+    states = codec.choices("SAVGS_STATUS", "State")
+    windows: dict[float, dict[str, float]] = {}
+    for msg in can.LogReader(str(status_log)):
+        d = codec.decode(msg)
+        if d.name in STATUS_FRAMES and d.usable:
+            windows.setdefault(round(msg.timestamp, 4), {}).update(d.signals)
+    causes: Counter[str] = Counter()
+    unexplained = 0
+    previous: set[str] = set()
+    for _, sig in sorted(windows.items()):
+        bits = {k for k, v in sig.items() if k not in NOT_CAUSES and v}
+        causes.update(bits)
+        if "State" in sig and states.get(int(sig["State"])) != "ACTIVE" and not (bits or previous):
+            unexplained += 1
+        previous = bits
+    return {"status_windows": len(windows), "explained_by": dict(causes.most_common()),
+            "unexplained_state_windows": unexplained}
+
+
+def run_soak(req: SoakRequest) -> dict[str, Any]:
+    from savgs.bench.faults import _artifact
+    from savgs.hil import HilError, HilRequest, run_hil
+    from sim_bridge.scenarios import load_scenario
+
+    if not (math.isfinite(req.duration_s) and req.duration_s > req.warmup_s + 2 * SAMPLE_EVERY_S):
+        raise SoakError(f"--duration {req.duration_s:g} s must exceed the {req.warmup_s:g} s warm-up by a few samples")
+    from sim_bridge.node import load_sim_config
+
+    scenario = load_scenario(load_sim_config(req.sim_config).files.scenarios, req.scenario)
+    with tempfile.TemporaryDirectory(prefix="savgs-soak-") as tmp:
+        work = (req.out_dir if req.out_dir is not None else Path(tmp)) / "hil"
+        hil = HilRequest(scenario=req.scenario, duration_s=req.duration_s, bus="isolated",
+                         exo_angle_deg=scenario.spec.theta_e_offset_deg, artifact_path=_artifact(),
+                         controller_config=str(req.controller_config), vehicle_path=str(req.vehicle_config),
+                         corner="rear", sim_config=str(req.sim_config), daemon_config=str(req.daemon_config),
+                         bus_config=str(req.bus_config), workdir=work, record=True, record_daemon=False,
+                         record_frames=STATUS_FRAMES, sample_every_s=SAMPLE_EVERY_S)
+        try:
+            run = run_hil(hil)
+        except HilError as exc:
+            raise SoakError(str(exc)) from None
+        inner = json.loads((work / "inner.json").read_text())
+        samples = inner.get("daemon_samples") or []
+        ecu = run.daemon_summary["ecu"]
+        assert run.record_path is not None
+        report = {
+            "duration_s": run.daemon_summary["duration_s"],
+            "rss_growth_bytes": growth(samples, req.warmup_s, 1),
+            "fd_growth": growth(samples, req.warmup_s, 2),
+            "overruns": run.daemon_summary["timing"]["overruns"],
+            "state_changes": ecu["transitions"],
+            "warmup_s": req.warmup_s,
+            "rss_bytes": {"after_warmup": next(int(s[1]) for s in samples if s[0] >= req.warmup_s),
+                          "last": int(samples[-1][1]), "max": int(max(s[1] for s in samples))},
+            "open_fds": {"after_warmup": next(int(s[2]) for s in samples if s[0] >= req.warmup_s),
+                         "last": int(samples[-1][2])},
+            "samples": len(samples),
+            "cycles_in_state": ecu["cycles_in_state"],
+            "fault_counts": {"own_stalls": ecu["own_stalls"], "masquerade_cycles": ecu["masquerade_cycles"],
+                             "internal_faults": ecu["internal_faults"], "clock_faults": ecu["clock_faults"],
+                             "inputs": {n: {k: v for k, v in s.items() if isinstance(v, int) and v
+                                            and k not in ("accepted", "passed")}
+                                        for n, s in ecu["inputs"].items()}},
+            "timing": {k: run.daemon_summary["timing"][k] for k in ("cycles", "misses", "skipped")},
+            **explain(run.record_path),
+        }
+    print(f"soak: {report['duration_s']:.0f} s, {report['samples']} samples", file=sys.stderr)
+    return report
