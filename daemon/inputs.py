@@ -61,11 +61,13 @@ import can
 
 from common.config import ConfigError, bounded
 from daemon.ownframes import OwnFrameWatch
-from daemon.plausibility import CompiledRule, Reaction, violated
+from daemon.plausibility import CompiledRule, Reaction
 from dbc.codec import Codec
 from dbc.contract import CornerWiring, Network
 from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict, FrameRateCheck
 from firmware_model.step import ControlInputs
+
+INF = math.inf
 
 
 @dataclass(frozen=True)
@@ -248,20 +250,22 @@ class InputValidity:
         if state.rules:
             last = state.signals
             dt_s = timestamp_s - state.timestamp_s
-            for rule in state.rules:
-                sig = rule.signal
-                if not violated(rule, signals[sig], math.nan if last is None else last[sig], dt_s):
+            # the rule of daemon.plausibility, unrolled: this runs for every frame of a ruled ID
+            for sig, lo, hi, max_rate, tol, bad, reaction, drive in state.rules:
+                v = signals[sig]
+                if lo <= v <= hi and v != bad and (last is None or max_rate == INF
+                                                   or abs(v - last[sig]) <= max_rate * dt_s + tol):
                     continue
-                if rule.drive:
+                if drive:
                     state.window_drive = True
                 else:
                     state.window_plaus = True
-                if rule.reaction is Reaction.REJECT:
+                if reaction is Reaction.REJECT:
                     state.plaus_faults += 1
                     self._fault(state)
                     return False
                 state.plaus_events += 1
-                if rule.reaction is Reaction.DEGRADE:
+                if reaction is Reaction.DEGRADE:
                     degraded = True
         if verdict is CounterVerdict.LOST:   # used, but frames were lost in between: a health fault
             self._count_fault(state)

@@ -16,8 +16,10 @@ for noise and quantisation: faster than the sensed quantity can move), or name a
   speed at once, DEGRADED, then SAFE: ``daemon.state``).
 
 A rule on a drive-status role reports as DriveFault, any other as PlausFail (SAVGS_STATUS /
-SAVGS_DIAG). Rules are checked only on frames that passed format, CRC, timestamp, counter and
-DBC range checks.
+SAVGS_DIAG). Rules are checked (``daemon.inputs.InputValidity.ingest``) only on frames that passed
+format, CRC, timestamp, counter, rate and DBC range checks: a value breaks its rule if it is outside
+[lo, hi], equals ``bad_value``, or differs from the input's last used value by more than
+``max_rate_per_s * dt + rate_tolerance`` (dt between their bus timestamps).
 """
 
 from __future__ import annotations
@@ -78,16 +80,6 @@ class CompiledRule(NamedTuple):
     bad_value: float         # NaN: none
     reaction: Reaction
     drive: bool              # a drive-status role: reported as DriveFault
-
-
-def violated(rule: CompiledRule, value: float, last_value: float, dt_s: float) -> bool:
-    """True if ``value`` breaks ``rule``; ``last_value`` (NaN: none) is the frame's last used value of
-    the signal, ``dt_s`` the time since it (bus timestamps)."""
-    if not rule.lo <= value <= rule.hi or value == rule.bad_value:
-        return True
-    if rule.max_rate_per_s != math.inf and last_value == last_value:
-        return abs(value - last_value) > rule.max_rate_per_s * dt_s + rule.rate_tolerance
-    return False
 
 
 def compile_rules(rules: Mapping[str, PlausibilityRule], codec: Codec, network: Network,

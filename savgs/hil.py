@@ -355,7 +355,8 @@ def run_hil(req: HilRequest) -> HilRun:
 
     def sim_cmd(out_dir: str) -> list[str]:
         if req.sim_cmd_template is not None:
-            return [a.replace("{bus_yaml}", str(bus_yaml)).replace("{workdir}", str(work)) for a in req.sim_cmd_template]
+            return [a.replace("{bus_yaml}", str(bus_yaml)).replace("{workdir}", str(work))
+                    for a in req.sim_cmd_template]
         cmd = _cli("sim", "--sim-config", req.sim_config, "--scenario", req.scenario, "--bus-config", str(bus_yaml),
                    "--duration", repr(req.duration_s), "--out", str(work / out_dir))
         if req.seed is not None:

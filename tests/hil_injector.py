@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from savgs.bench.fault_injector import main  # noqa: E402
+from savgs.bench.fault_injector import main
 
 ALIASES = {"counter": "counter_frozen"}
 

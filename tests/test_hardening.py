@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import json
 import math
 import shutil
@@ -204,11 +205,11 @@ def test_a_counter_fault_is_not_cleared_by_a_later_good_frame_in_the_same_cycle(
 
 def test_more_frames_than_the_cycle_time_allows_is_a_fault() -> None:
     bucket = FrameRateCheck(PERIOD_S, 8.0)
-    t = 0.0
-    assert all(bucket.take(t := t + PERIOD_S) for _ in range(100))       # the node's own rate, forever
-    assert all(bucket.take(t + 1e-6 * i) for i in range(1, 2))
-    burst = [bucket.take(t + 1e-5 * i) for i in range(2, 20)]
-    assert burst.count(False) >= 10                                     # 18 at once after a full bucket
+    own_rate = [bucket.take(k * PERIOD_S) for k in range(1, 101)]
+    assert all(own_rate)                                                # the node's own rate, forever
+    t = 100 * PERIOD_S
+    burst = [bucket.take(t + 1e-5 * i) for i in range(1, 19)]          # 18 at once right after an on-time frame
+    assert burst.count(False) == 11 and all(burst[:7])   # 7 beside the on-time frame: a burst of 8
     t += 0.05                                                           # a 50 ms silence refills it
     assert all(bucket.take(t + 1e-5 * i) for i in range(8))
 
@@ -320,7 +321,7 @@ def test_a_square_wave_input_no_longer_reverses_the_command_between_two_cycles(r
         rig.values["BODY_ACC"]["SprungAccZ_mps2"] = 40.0 if (k // 10) % 2 else -40.0
         outs.append((0.0, rig.cycle()))
     s = speeds(outs)
-    jumps = [abs(b - a) for a, b in zip(s, s[1:], strict=False)]
+    jumps = [abs(b - a) for a, b in itertools.pairwise(s)]
     assert max(jumps) <= step + 1e-3          # was 28.7 rad/s (a full reversal) without the limit
     assert max(abs(x) for x in s) > 5.0       # the command still moves, at the actuator's pace
     assert rig.core.summary()["cmd_slewed"] > 0

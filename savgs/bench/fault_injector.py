@@ -3,16 +3,17 @@ faults`` and of the HIL fault tests on a real bus.
 
 One job: play the quarter car's input frames of the wire contract (``dbc.contract``: BODY_ACC,
 WHEEL_NODE, ACT_DRIVE) at their cycle time with constant, plausible values and, inside a time
-window, inject one fault (with the simulator's RT setup, config/sim.yaml ``realtime``). The window is timed from the first ACTIVE command it hears, so a
-daemon slow to start on a loaded machine still meets the fault in ACTIVE. Faulty frames carry a
+window, inject one fault (with the simulator's RT setup, config/sim.yaml ``realtime``). The
+window is timed from the first ACTIVE command it hears, so a daemon slow to start on a loaded
+machine still meets the fault in ACTIVE. Faulty frames carry a
 *marker* in their values (``MARKERS``), so that whoever reads the daemon's consumption log can
 tell whether a faulty value ever reached the control law.
 
 Faults (``FAULTS``): ``none``; ``silence`` (no input frame at all); ``crc`` (a payload bit of
-BODY_ACC flipped after the CRC); ``counter_frozen`` (each faulty frame repeats the last good counter); ``counter_jump`` (+3 per frame); ``dlc``
-(BODY_ACC one byte long); ``range`` (BODY_ACC raw code beyond the DBC range, valid CRC);
-``masquerade_<N>x`` (a second BODY_ACC sender with a valid CRC and its own counter, N frames per
-period between the real node's); ``spoof_cmd`` (a second SAVGS_CMD sender, one per period, valid
+BODY_ACC flipped after the CRC); ``counter_frozen`` (each faulty frame repeats the last good
+counter); ``counter_jump`` (+3 per frame); ``dlc`` (BODY_ACC one byte long); ``range`` (BODY_ACC
+raw code beyond the DBC range, valid CRC); ``masquerade_<N>x`` (a second BODY_ACC sender with a
+valid CRC and its own counter, N frames per period between the real node's); ``spoof_cmd`` (a second SAVGS_CMD sender, one per period, valid
 CRC, own counter, ACTIVE at the speed limit); ``angle_travel`` (encoder angle 0 rad: inside the
 DBC range, outside the SL's travel); ``angle_rate`` (encoder square wave ±``ANGLE_STEP_RAD``
 around nominal, within the travel: faster than the link can move); ``drive_disabled``

@@ -21,8 +21,9 @@ ACTIVE, or a status/diagnosis frame with one of the case's cause bits), ``safe_m
 command in SAFE (None if the case does not go SAFE), ``recovered_ms`` from the last faulty frame to
 the first ACTIVE command after it (None if the daemon never left ACTIVE). ``max_abs_speed_radps``:
 the largest commanded SL speed from the first to the last faulty frame (isolated: the daemon's
-SAVGS_CMD; virtual: the speed the drive followed). ``faulty_frames_used``: isolated, the daemon's
-own consumption log (``daemon --record``) replayed through ``EcuCore`` in lockstep with a law that
+SAVGS_CMD; virtual: the speed the drive followed). Reactions are looked for until ``POST_S`` after
+the last faulty frame (the fault process keeps the inputs valid for a while after, then stops).
+``faulty_frames_used``: isolated, the daemon's own consumption log (``daemon --record``) replayed through ``EcuCore`` in lockstep with a law that
 records what it is stepped with (the replay must reproduce every recorded command and status
 frame: ``replay_mismatches`` 0), counting steps on a value carrying a faulty frame's marker
 (``fault_injector.MARKERS``) plus ACTIVE commands sent while the newest drained frame of an input
@@ -64,6 +65,7 @@ STOP_AT_S = 1.5             # SIGSTOP this long after the daemon's first command
 STOP_FOR_S = 0.024          # the issue's 24 ms daemon stall
 SLEW_CYCLES_ALLOWED = 3     # max |speed| may exceed the pre-fault one by this many slew steps (detection time)
 BASELINE_S = 0.2            # commands this long before the fault give the reference speed
+POST_S = 0.2                # the reaction to a fault is looked for until this long after its last frame
 VIRTUAL_SCENARIO = "bump"
 VIRTUAL_ATTACK_S = (1.0, 1.5)   # on the flat lead-in before the bump: the drive's own commands are small
 TIMEOUT_BITS = ("TimeoutBodyAcc", "TimeoutWheel", "TimeoutActDrive")
@@ -300,13 +302,15 @@ def _ms(t: float | None, t0: float) -> float | None:
 
 def score(case: FaultCase, trace: DaemonTrace, t0: float, t1: float, slew_step_rad_s: float) -> dict[str, Any]:
     """The timing figures and checks of one isolated case from the daemon's trace."""
-    after = [c for c in trace.commands if c[0] >= t0]
+    t_react = t1 + POST_S     # a reaction to this fault comes before this (the run goes on after it)
+    after = [c for c in trace.commands if t0 <= c[0] <= t_react]
     first_out = next((c[0] for c in after if c[1] != "ACTIVE"), None)
-    first_bit = next((t for t, s in trace.status if t >= t0 and any(s.get(b) for b in case.expect)), None)
+    first_bit = next((t for t, s in trace.status if t0 <= t <= t_react and any(s.get(b) for b in case.expect)),
+                     None)
     detected = min((t for t in (first_out, first_bit) if t is not None), default=None)
     safe = next((c[0] for c in after if c[1] == "SAFE"), None)
-    left = any(c[1] != "ACTIVE" for c in trace.commands if t0 <= c[0] <= t1)
-    back = next((c[0] for c in trace.commands if c[0] > t1 and c[1] == "ACTIVE"), None) if left or first_out else None
+    back = (next((c[0] for c in trace.commands if c[0] > t1 and c[1] == "ACTIVE"), None)
+            if first_out is not None else None)
     window = [abs(c[2]) for c in trace.commands if t0 <= c[0] <= t1]
     before = [abs(c[2]) for c in trace.commands if t0 - BASELINE_S <= c[0] < t0 and c[1] == "ACTIVE"]
     max_speed = max(window, default=0.0)
@@ -337,14 +341,13 @@ def _failed(case: FaultCase, why: str) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- virtual (one process, drive model)
 
 def _run_virtual(case: FaultCase, req: FaultsRequest, codec: Codec) -> dict[str, Any]:
+    from daemon.main import load_daemon_config
+    from dbc.contract import control_rate_hz, load_contract
     from savgs.runners.request import ConfigPaths, RunRequest
     from savgs.runners.setup import load_controller, load_setup
     from savgs.sil import run_sil
     from sim_bridge.node import SimNode, load_sim_config
     from sim_bridge.sensors import load_sensors
-
-    from daemon.main import load_daemon_config
-    from dbc.contract import control_rate_hz, load_contract
 
     try:
         configs = ConfigPaths(daemon=req.daemon_config, sim=req.sim_config, bus=req.bus_config,
