@@ -11,14 +11,15 @@ tell whether a faulty value ever reached the control law.
 
 Faults (``FAULTS``): ``none``; ``silence`` (no input frame at all); ``crc`` (a payload bit of
 BODY_ACC flipped after the CRC); ``counter_frozen`` (each faulty frame repeats the last good
-counter); ``counter_jump`` (+3 per frame); ``dlc`` (BODY_ACC one byte long); ``range`` (BODY_ACC
-raw code beyond the DBC range, valid CRC); ``masquerade_<N>x`` (a second BODY_ACC sender with a
-valid CRC and its own counter, N frames per period between the real node's); ``spoof_cmd`` (a second SAVGS_CMD sender, one per period, valid
-CRC, own counter, ACTIVE at the speed limit); ``angle_travel`` (encoder angle 0 rad: inside the
-DBC range, outside the SL's travel); ``angle_rate`` (encoder square wave ±``ANGLE_STEP_RAD``
-around nominal, within the travel: faster than the link can move); ``drive_disabled``
-(DriveEnabled 0); ``drive_overtemp`` (OverTemp 1); ``unknown_flood`` (``FLOOD_PER_PERIOD``
-frames of an ID outside the contract per period beside the normal traffic).
+counter); ``counter_jump`` (+3 per frame); ``dlc`` (BODY_ACC one byte long); ``range`` (BODY_ACC raw
+code beyond the DBC range, valid CRC); ``masquerade_<N>x`` (a second BODY_ACC sender with a valid
+CRC and its own counter, N frames per period between the real node's); ``spoof_cmd`` (a second
+SAVGS_CMD sender, one per period, valid CRC, own counter, ACTIVE at the speed limit);
+``angle_travel`` (encoder angle 0 rad: inside the DBC range, outside the SL's travel);
+``angle_rate`` (encoder square wave ±``ANGLE_STEP_RAD`` around nominal, within the travel: faster
+than the link can move); ``drive_disabled`` (DriveEnabled 0); ``drive_overtemp`` (OverTemp 1);
+``unknown_flood`` (``FLOOD_PER_PERIOD`` frames of an ID outside the contract per period beside the
+normal traffic).
 
 Run as a process: ``python -m savgs.bench.fault_injector BUS_YAML MAX_DURATION_S FAULT START_S
 END_S [REPORT_JSON [SPRUNG_ACC_M_S2]]`` (START_S/END_S after ACTIVE; the run ends ``TAIL_S``

@@ -15,19 +15,20 @@ Where each case runs (``bus``):
   (``savgs.sil.run_sil``) with the fault injector as a third node: the spoofed command's effect on
   the *drive* needs the drive model, not a second process.
 
-Measured, not assumed. Times are from the first faulty frame (the injector's report; for the
-SIGSTOP case the stop): ``detected_ms`` to the first daemon output that shows it (a command out of
-ACTIVE, or a status/diagnosis frame with one of the case's cause bits), ``safe_ms`` to the first
-command in SAFE (None if the case does not go SAFE), ``recovered_ms`` from the last faulty frame to
-the first ACTIVE command after it (None if the daemon never left ACTIVE). ``max_abs_speed_radps``:
-the largest commanded SL speed from the first to the last faulty frame (isolated: the daemon's
-SAVGS_CMD; virtual: the speed the drive followed). Reactions are looked for until ``POST_S`` after
-the last faulty frame (the fault process keeps the inputs valid for a while after, then stops).
-``faulty_frames_used``: isolated, the daemon's own consumption log (``daemon --record``) replayed through ``EcuCore`` in lockstep with a law that
-records what it is stepped with (the replay must reproduce every recorded command and status
-frame: ``replay_mismatches`` 0), counting steps on a value carrying a faulty frame's marker
-(``fault_injector.MARKERS``) plus ACTIVE commands sent while the newest drained frame of an input
-was older than its timeout; virtual, the commands the drive applied from the spoofer.
+Measured, not assumed. Times are from the first faulty frame (the injector's report; for the SIGSTOP
+case the stop): ``detected_ms`` to the first daemon output that shows it (a command out of ACTIVE,
+or a status/diagnosis frame with one of the case's cause bits), ``safe_ms`` to the first command in
+SAFE (None if the case does not go SAFE), ``recovered_ms`` from the last faulty frame to the first
+ACTIVE command after it (None if the daemon never left ACTIVE). ``max_abs_speed_radps``: the largest
+commanded SL speed from the first to the last faulty frame (isolated: the daemon's SAVGS_CMD;
+virtual: the speed the drive followed). Reactions are looked for until ``POST_S`` after the last
+faulty frame (the fault process keeps the inputs valid for a while after, then stops).
+``faulty_frames_used``: isolated, the daemon's own consumption log (``daemon --record``) replayed
+through ``EcuCore`` in lockstep with a law that records what it is stepped with (the replay must
+reproduce every recorded command and status frame: ``replay_mismatches`` 0), counting steps on a
+value carrying a faulty frame's marker (``fault_injector.MARKERS``) plus ACTIVE commands sent while
+the newest drained frame of an input was older than its timeout; virtual, the commands the drive
+applied from the spoofer.
 
 SecOC (MAC failure, replayed authenticated frame) plugs in as further ``FaultCase`` rows with an
 injector fault of their own and their status bit in ``expect``; nothing else here changes.
