@@ -112,6 +112,8 @@ class EcuCore:
         self._stalled = False
         self.own_stalls = 0
         self.masquerade_cycles = 0
+        self.left_active_causes: dict[str, int] = {}
+        self.left_active_unexplained = 0
         self._window_stall = False
         exo_deg = config.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg
         exo_rad = math.radians(exo_deg)
@@ -209,9 +211,12 @@ class EcuCore:
         commands = []
         stepped = False
         for k, corner in enumerate(self.corners):   # inputs and allowed: one entry per corner, in order
+            was_active = corner.machine.state is State.ACTIVE
             commands.append(corner.update(inputs[k], allowed[k]))
             if corner.stepped:
                 stepped = True
+            elif was_active and corner.machine.state is not State.ACTIVE:
+                self._note_left_active(inputs[k], allowed[k], clock_ok, corner.machine.state is State.SAFE)
         self._updated = True
         self.stepped = stepped
         self.newest_input_timestamp_s = self.reader.newest_timestamp_s()
@@ -222,6 +227,28 @@ class EcuCore:
         if own.echoed:
             own.sent(out)
         return out
+
+    def _note_left_active(self, inputs: CornerInputs, allowed: bool, clock_ok: bool, hard: bool) -> None:
+        """Why a corner left ACTIVE in this cycle (the run summary's ``left_active_causes``; a change
+        with none is counted in ``left_active_unexplained``)."""
+        causes = self.left_active_causes
+        n = 0
+        for s in self.validity.inputs:
+            if not s.valid:
+                cause = ("own_stall" if self.validity.own_stall else "timeout") if s.timed_out else (
+                    "latched" if s.latched else "degrade_rule")
+                key = f"{cause}:{s.name}"
+                causes[key] = causes.get(key, 0) + 1
+                n += 1
+        for cause, on in (("drive_fault", inputs.drive_fault), ("masquerade", self.own.cycle_masquerade),
+                          ("clock", not clock_ok and not self.own.cycle_masquerade),
+                          ("fault_domain", inputs.valid and not allowed),
+                          ("hard_fault", hard)):   # ACTIVE -> SAFE directly: the law failed (corner.py)
+            if on:
+                causes[cause] = causes.get(cause, 0) + 1
+                n += 1
+        if n == 0:
+            self.left_active_unexplained += 1
 
     def _status(self, now_s: float) -> list[can.Message]:
         """The status frame(s); the ECU-level cause flags of the window are cleared."""
@@ -260,6 +287,8 @@ class EcuCore:
             "slew_step_radps": self.slew_step_rad_s,
             "own_stalls": self.own_stalls,
             "masquerade_cycles": self.masquerade_cycles,
+            "left_active_causes": dict(self.left_active_causes),
+            "left_active_unexplained": self.left_active_unexplained,
             "commands": self.writer.commands_built,
             "status_frames": self.writer.status_built,
             "speed_limit_radps": first.speed_limit_rad_s,
