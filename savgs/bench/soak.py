@@ -5,9 +5,9 @@ One job: run ``savgs daemon`` and ``savgs sim`` on a road scenario for ``duratio
 bus (``savgs.hil``), sample the daemon's resident memory and open descriptors every
 ``SAMPLE_EVERY_S`` from the inner orchestrator (``/proc/<pid>``), record only the daemon's status
 and diagnosis frames (10 ms), and report DESIGN.md §8's keys: ``rss_growth_bytes`` (last sample
-minus the first sample at or after ``warmup_s`` from the daemon's start: start-up imports, JIT and
-the first histogram pages are not a leak), ``fd_growth`` (the same for descriptors), ``overruns``
-(the daemon's skipped-deadline count) and ``state_changes`` (its state-machine transitions). The
+minus the first sample at or after ``warmup_s`` from the start of the daemon's loop: start-up
+imports, the artifact and the first histogram pages are not a leak), ``fd_growth`` (the same for
+descriptors), ``overruns`` (the daemon's skipped-deadline count) and ``state_changes`` (its state-machine transitions). The
 daemon itself names the cause of each departure from ACTIVE (``left_active_causes``: an input's
 timeout, own stall, latch or degrade rule, a drive fault, a masquerade, the clock, the fault
 domain; ``unexplained_state_changes``: departures with none). The recorded status windows add
@@ -148,7 +148,13 @@ def run_soak(req: SoakRequest) -> dict[str, Any]:
         except HilError as exc:
             raise SoakError(str(exc)) from None
         inner = json.loads((work / "inner.json").read_text())
-        samples = inner.get("daemon_samples") or []
+        raw = inner.get("daemon_samples") or []
+        if not raw:
+            raise SoakError(f"no daemon samples in {work / 'inner.json'}")
+        # warm-up from the start of the daemon's loop (its summary's duration before the last sample),
+        # not from its launch: imports and the artifact take tens of seconds on a loaded machine
+        loop_start_s = raw[-1][0] - run.daemon_summary["duration_s"]
+        samples = [[t - loop_start_s, rss, fds] for t, rss, fds in raw]
         ecu = run.daemon_summary["ecu"]
         assert run.record_path is not None
         report = {
