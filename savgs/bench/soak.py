@@ -1,19 +1,20 @@
 """``savgs bench soak``: a long HIL road run that watches the daemon for leaks and unexplained state
 changes.
 
-One job: run ``savgs daemon`` and ``savgs sim`` on a road scenario for ``duration_s`` on the isolated
-bus (``savgs.hil``), sample the daemon's resident memory and open descriptors every
+One job: run ``savgs daemon`` and ``savgs sim`` on a road scenario for ``duration_s`` on the
+isolated bus (``savgs.hil``), sample the daemon's resident memory and open descriptors every
 ``SAMPLE_EVERY_S`` from the inner orchestrator (``/proc/<pid>``), record only the daemon's status
 and diagnosis frames (10 ms), and report DESIGN.md §8's keys: ``rss_growth_bytes`` (last sample
 minus the first sample at or after ``warmup_s`` from the start of the daemon's loop: start-up
 imports, the artifact and the first histogram pages are not a leak), ``fd_growth`` (the same for
-descriptors), ``overruns`` (the daemon's skipped-deadline count) and ``state_changes`` (its
-state-machine transitions). The daemon itself names the cause of each departure from ACTIVE (``left_active_causes``: an input's
-timeout, own stall, latch or degrade rule, a drive fault, a masquerade, the clock, the fault
-domain; ``unexplained_state_changes``: departures with none). The recorded status windows add
-which bits were reported (``explained_by``: cause -> windows naming it; the recorder, a thread at
-normal priority, may lose frames on a loaded machine, so ``unexplained_in_status`` — a window
-leaving ACTIVE with no bit in it or the one before — is only indicative).
+descriptors), ``overruns`` (the daemon's skipped-deadline count) and ``state_changes`` (its state-
+machine transitions). The daemon itself names the cause of each departure from ACTIVE
+(``left_active_causes``: an input's timeout, own stall, latch or degrade rule, a drive fault, a
+masquerade, the clock, the fault domain; ``unexplained_state_changes``: departures with none). The
+recorded status windows add which bits were reported (``explained_by``: cause -> windows naming it;
+the recorder, a thread at normal priority, may lose frames on a loaded machine, so
+``unexplained_in_status`` — a window leaving ACTIVE with no bit in it or the one before — is only
+indicative).
 """
 
 from __future__ import annotations
