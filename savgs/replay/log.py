@@ -1,4 +1,4 @@
-"""A recorded CAN log as the replay sees it (candump ``.log``, Vector ``.asc``, ``.blf``).
+"""A recorded CAN log as the replay sees it (candump ``.log``, Vector ``.asc``, ``.blf``, ASAM MDF 4 ``.mf4``).
 
 One job: read a log through python-can's ``LogReader``, refuse a truncated, corrupt or foreign
 one with one line naming the file and the line (``.log``) or frame (``.asc``, ``.blf``), name
@@ -107,7 +107,7 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
     messages: list[can.Message] = []
     reader = None
     try:
-        reader = can.LogReader(str(p))
+        reader = _open_reader(p, suffix)
         with gc_paused():
             messages.extend(reader)
     except Exception as exc:  # python-can raises ValueError, IndexError, struct/zlib errors on bad input
@@ -134,6 +134,19 @@ def read_log(path: str | Path, codec: Codec) -> RecordedLog:
         raise ReplayError(f"{p}: no sensor frames ({', '.join(SENSOR_FRAMES)}) in its {len(messages)} frames "
                           f"({kind}s {positions[0]}-{positions[-1]}): nothing to replay")
     return RecordedLog(p, tuple(messages), positions, kind, names, tuple(accumulate(timestamps, max)))
+
+
+def _open_reader(p: Path, suffix: str) -> Any:
+    if suffix != dbc_logs.MF4_SUFFIX:
+        return can.LogReader(str(p))
+    from dbc.mf4 import failed_open_quiet  # asammdf only for an .mf4
+
+    with failed_open_quiet():
+        try:
+            return can.LogReader(str(p))
+        except Exception as exc:   # kept as text: the traceback would keep asammdf's half-open file alive
+            failure = f"{exc}" if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+    raise ValueError(failure)
 
 
 def _frame_names(messages: Sequence[can.Message], codec: Codec) -> tuple[str | None, ...]:
@@ -164,7 +177,7 @@ def _check_complete(p: Path, suffix: str, messages: list[can.Message], reader: A
             tail = p.read_bytes()[-256:].decode(errors="replace")
             if ASC_END_MARK not in tail:
                 raise ReplayError(f"{p}: after frame {len(messages)}: truncated ASC log (no '{ASC_END_MARK}')")
-    else:
+    elif suffix == ".blf":
         size = p.stat().st_size
         declared = getattr(reader, "file_size", size)
         if declared != size:
