@@ -56,7 +56,7 @@ print(json.dumps({"median_us": times[len(times) // 2] / 1e3, "p90_us": times[int
 
 def one_round(tree: Path, cycles: int) -> dict[str, float]:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    res = subprocess.run([sys.executable, "-c", ROUND, str(cycles)], cwd=tree, env=env, capture_output=True,
+    res = subprocess.run([sys.executable, "-c", ROUND, str(cycles)], cwd=HERE, env=env, capture_output=True,
                          text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
