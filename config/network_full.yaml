@@ -5,7 +5,7 @@
 #
 # The network (dbc/savgs_fd.dbc, measured by `savgs busload --vehicle full`):
 # - One CAN FD bus at 1 Mbit/s arbitration / 5 Mbit/s data with bit-rate switch (bus_full.yaml):
-#   42.2 % worst case. An FD frame's arbitration phase, CRC delimiter, ACK, EOF and IFS (34 bits
+#   42.3 % worst case. An FD frame's arbitration phase, CRC delimiter, ACK, EOF and IFS (34 bits
 #   worst case) run at the nominal rate whatever its length: 34 us at 1 Mbit/s, 68 us at
 #   500 kbit/s. With one frame per node per 1 ms cycle that fixed cost decides. Worst-case loads
 #   of the alternatives (dbc.busload.fd_frame_bits_worst_case, same frame contents, 4 SecOC bytes):
@@ -34,8 +34,8 @@
 #   ECU rejects and reacts to (SAFE within a few cycles), so online guessing is bounded by the
 #   fault reaction, not by the MAC length. The corner frame's 2 padding bytes (FD length 20)
 #   would let the MAC grow to 40 bits at no extra bus time; the command frame has none spare.
-# - The status frame carries the vehicle state, each corner's state and each corner frame's
-#   four fault bits (10 ms).
+# - The status frame carries the vehicle state, each corner's state, each corner frame's
+#   seven fault bits and the ECU's four own causes (10 ms, 16 bytes).
 
 dbc: savgs_fd.dbc               # relative to the dbc package (dbc/savgs_fd.dbc)
 bus: bus_full.yaml              # relative to the config package: CAN FD, 1 / 5 Mbit/s
@@ -127,7 +127,9 @@ status:
     FR: SAVGS_STATUS.StateFR
     RL: SAVGS_STATUS.StateRL
     RR: SAVGS_STATUS.StateRR
-  # Fault bits per input frame: <Timeout|CrcFail|CounterFail|RangeFail><suffix>.
+  # Fault bits per input frame: <Timeout|CrcFail|CounterFail|RangeFail|FormatFail|RateFail|PlausFail>
+  # <suffix>; the ECU's own causes DriveFault, Masquerade, Overrun, OwnStall: all in SAVGS_STATUS
+  # (16 bytes; no diagnosis frame needed on FD).
   input_suffix:
     CORNER_FL: FL
     CORNER_FR: FR

@@ -73,7 +73,15 @@ from daemon.firmware import Firmware, firmware_codec, law_factory
 from daemon.scheduler import Scheduler, SchedulerConfig, input_poll_s, make_waiter, sensor_period_start_s
 from daemon.service import DaemonService, ServiceConfig
 from daemon.timing import CycleTiming, TimingConfig
-from dbc.bus import DEFAULT_BUS_PATH, BusConfig, BusSetupError, bus_kwargs, load_bus_config, open_bus
+from dbc.bus import (
+    DEFAULT_BUS_PATH,
+    BusConfig,
+    BusSetupError,
+    bus_kwargs,
+    echoes_own_frames,
+    load_bus_config,
+    open_bus,
+)
 from dbc.busload import bus_load
 from dbc.codec import Codec
 from dbc.contract import DEFAULT_NETWORK_PATH, Network, control_rate_hz, load_contract
@@ -291,7 +299,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     laws = control_law_factory(config) if control_law_factory else make_control_laws(config, network, source)
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, cycle_codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
-                   exo_angle_deg=exo_angle_deg)
+                   exo_angle_deg=exo_angle_deg, own_frames_echoed=echoes_own_frames(bus_config))
     service = _open_service(config, bus_config)
     if len(network.corners) > 1:   # a vehicle: each corner's own sensor-to-command latency too
         ids = {c.name: {codec.frame(f).frame_id for f in c.input_frames} for c in network.corners}

@@ -11,9 +11,10 @@ as the CPU allows, with zero computation or wire delay (those are what HIL adds)
 
 from __future__ import annotations
 
+import contextlib
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,13 +51,18 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
 def run_sil(node: SimNode | FullCarNode, daemon_cfg: DaemonConfig, codec: Codec,
             law: FirmwareController | Mapping[str, ControlLaw], exo_angle_deg: float,
             listener: can.Listener | None = None,
-            sensor_fault: Callable[[can.Message], can.Message | None] | None = None) -> SilResult:
+            sensor_fault: Callable[[can.Message], can.Message | None] | None = None,
+            third_node: Callable[[float], Sequence[can.Message]] | None = None,
+            on_cycle: Callable[[float, EcuCore, Sequence[can.Message]], None] | None = None) -> SilResult:
     """Run ``node``'s scenario to its end with the ECU cycle in the loop, on the firmware build
     ``daemon_cfg.firmware`` says (c: each Python step's compiled twin and the C codec). ``law``: one law for
     every corner's controller (each corner gets it: one-corner networks), or one per corner name.
     ``listener`` (e.g. a ``can.Logger``: ``savgs record --sil``) is given every frame put on the
     bus, in bus order. ``sensor_fault`` (fault injection) sees every sensor frame before it goes
-    on the bus and returns the frame to send (possibly altered) or None to drop it."""
+    on the bus and returns the frame to send (possibly altered) or None to drop it.
+    ``third_node(now_s)``: frames another node (a fault injector) puts on the bus each period,
+    after the simulator's and before the ECU drains; ``on_cycle(now_s, ecu, out)`` sees each
+    ECU cycle's output."""
     network = resolve_network(codec, daemon_cfg.network_path)
     # the daemon YAML's build: python, or the C step (each Python step's compiled twin) and the C codec
     build = daemon_cfg.firmware
@@ -73,7 +79,9 @@ def run_sil(node: SimNode | FullCarNode, daemon_cfg: DaemonConfig, codec: Codec,
     period_s = 1.0 / daemon_cfg.rate_hz
     end_s = node.end_time_s
     to_ecu = to_sim = 0
-    with can.Bus(**options) as sim_bus, can.Bus(**options) as ecu_bus:
+    with contextlib.ExitStack() as stack:
+        sim_bus, ecu_bus = stack.enter_context(can.Bus(**options)), stack.enter_context(can.Bus(**options))
+        other_bus = stack.enter_context(can.Bus(**options)) if third_node is not None else None
         t0 = time.perf_counter()
         k = 0
         while (now_s := k * period_s) <= end_s:
@@ -85,7 +93,14 @@ def run_sil(node: SimNode | FullCarNode, daemon_cfg: DaemonConfig, codec: Codec,
                 to_ecu += 1
                 if listener is not None:
                     listener.on_message_received(frame)
-            for frame in ecu.cycle(now_s, _drain(ecu_bus)):
+            if other_bus is not None and third_node is not None:
+                for frame in third_node(now_s):
+                    other_bus.send(frame)
+                _drain(other_bus)
+            out = ecu.cycle(now_s, _drain(ecu_bus))
+            if on_cycle is not None:
+                on_cycle(now_s, ecu, out)
+            for frame in out:
                 ecu_bus.send(frame)
                 to_sim += 1
                 if listener is not None:
