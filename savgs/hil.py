@@ -44,6 +44,11 @@ STARTUP_GRACE_S = 60.0       # JIT compile, alpha map, imports: generous on a lo
 STOP_GRACE_S = 15.0          # SIGTERM -> summary written
 RECORDER_START_S = 0.3       # let the recorder join before the first frame
 POLL_S = 0.05
+PROBE_TIMEOUT_S = 10.0       # unshare ... true: milliseconds when permitted
+# (sysctl, the value that permits it): Debian/Ubuntu's switch, the namespace count limit (0 = none),
+# Ubuntu 24.04's AppArmor restriction.
+USERNS_SYSCTLS = (("kernel.unprivileged_userns_clone", "=1"), ("user.max_user_namespaces", " > 0"),
+                  ("kernel.apparmor_restrict_unprivileged_userns", "=0"))
 DAEMON_RECORD_NAME = "daemon_frames.log"   # the daemon's own consumption-order log (daemon.log is its stderr)
 
 
@@ -110,6 +115,37 @@ def namespace_prefix() -> list[str]:
     if os.geteuid() == 0:
         return [unshare, "--net", "--"]
     return [unshare, "--user", "--map-root-user", "--net", "--"]
+
+
+def userns_settings() -> str:
+    """The kernel settings that allow unprivileged user namespaces, with their values here."""
+    parts = []
+    for name, want in USERNS_SYSCTLS:
+        path = Path("/proc/sys") / name.replace(".", "/")
+        try:
+            now = path.read_text().strip()
+        except OSError:
+            now = "absent here"
+        parts.append(f"sysctl {name}{want} (now {now})")
+    return ", ".join(parts)
+
+
+def probe_namespace(prefix: list[str]) -> None:
+    """Enter and leave a namespace as the launcher will (``prefix`` + ``true``); HilError saying what
+    is needed when the kernel refuses (no root/CAP_SYS_ADMIN, unprivileged user namespaces off)."""
+    try:
+        res = subprocess.run([*prefix, "true"], capture_output=True, text=True, timeout=PROBE_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        res = subprocess.CompletedProcess(prefix, 1, "", str(exc))
+    if res.returncode == 0:
+        return
+    lines = res.stderr.strip().splitlines()
+    why = lines[-1] if lines else f"exit status {res.returncode}"
+    command = " ".join(["unshare", *prefix[1:-1]])
+    raise HilError(f"--bus isolated: cannot create the run's private network namespace ({command}: {why}). "
+                   f"It needs root with CAP_SYS_ADMIN (sudo; not in a container without it), or, as a normal "
+                   f"user, unprivileged user namespaces enabled: {userns_settings()}. "
+                   f"Or run on vcan0 (--bus vcan0) where it exists and is up.")
 
 
 def launch(plan: HilPlan, *, isolated: bool) -> int:
@@ -277,6 +313,8 @@ def _cli(*args: str) -> list[str]:
 def run_hil(req: HilRequest) -> HilRun:
     """Start daemon and simulator as two processes on the chosen bus; collect both sides."""
     bus = choose_bus(req.bus)
+    if bus == "isolated":
+        probe_namespace(namespace_prefix())
     work = req.workdir
     work.mkdir(parents=True, exist_ok=True)
     interface = "socketcan" if bus == "vcan0" else "udp_multicast"
@@ -315,6 +353,10 @@ def run_hil(req: HilRequest) -> HilRun:
                    restart_sim_at_s=req.restart_sim_at_s, timeout_s=req.duration_s * 3 + STARTUP_GRACE_S,
                    sim_frame_ids=_sensor_frame_ids(req.sim_config))
     status = launch(plan, isolated=bus == "isolated")
+    if not (work / "inner.json").exists():
+        who = "the namespace launcher (unshare) or the orchestrator" if bus == "isolated" else "the orchestrator"
+        raise HilError(f"the HIL run did not start: {who} exited with status {status} before writing its status "
+                       f"(its error is printed above); logs in {work}")
     inner = _read_json(work / "inner.json", "the inner orchestrator's status")
     summary = _read_json(work / "daemon_summary.json", "the daemon summary")
     sim_dir = work / ("sim_restart" if req.restart_sim_at_s is not None else "sim")

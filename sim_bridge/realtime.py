@@ -14,6 +14,7 @@ SIGINT/SIGTERM stop the run cleanly.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import threading
@@ -67,13 +68,15 @@ def run_realtime(node: SimNode, bus: can.BusABC, duration_s: float, rt: Realtime
     SIGINT/SIGTERM or when ``stop`` is set; then writes ``groundtruth.npz`` and
     ``metrics.json`` into ``out_dir`` (if given) and returns the report: ``node.metrics()``
     plus ``realtime_factor``, ``timing`` (wake-up and frame-send lateness in µs,
-    p50/p99/p999/max) and ``bus`` (the bus class and ``bus_info``, e.g. interface/channel)."""
+    p50/p99/p999/max), ``bus`` (the bus class and ``bus_info``, e.g. interface/channel) and ``rt``
+    (``common.rt.RtReport``: the RT setup in force and its warnings)."""
     if not duration_s > 0.0:
         raise ValueError(f"duration_s must be > 0, got {duration_s}")
     stop = threading.Event() if stop is None else stop
     signalled = StopFlag()
     setup = RealtimeSetup(rt)
-    for warning in setup.apply().warnings:
+    rt_report = setup.apply()
+    for warning in rt_report.warnings:
         log.warning("sim: %s; pacing jitter will be larger", warning)
     while bus.recv(timeout=0.0) is not None:  # traffic from before the run has no virtual time
         pass
@@ -125,6 +128,7 @@ def run_realtime(node: SimNode, bus: can.BusABC, duration_s: float, rt: Realtime
                         "send_errors": send_errors, "wall_s": wall_s, "align_grid_s": align_grid_s,
                         "cpu_percent": PERCENT * cpu_s / wall_s if wall_s > 0.0 else None, "stopped_by": stopped_by}
     report["bus"] = {"class": type(bus).__name__, "channel_info": str(bus.channel_info), **(bus_info or {})}
+    report["rt"] = dataclasses.asdict(rt_report)
     if out_dir is not None:
         report["files"] = write_outputs(node, out_dir, report)
     return report

@@ -100,10 +100,17 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if args.out is not None:
         write_text(Path(args.out) / REPORT_NAME, _dumps(report))
+    notes = metadata_notes(args.log, report)
     if args.json:
         emit_json(report)
+        for line in notes:
+            print(f"savgs replay: {line}", file=sys.stderr)
     else:
+        for line in notes:
+            print(line)
         print(diff_text(result, args.show))
+        if notes and report["mismatches"]:
+            print(MISMATCH_HINT)
         if "change" in report:
             ch = report["change"]
             print(f"command RMS {ch['recorded']['command_rms_radps']:.4g} -> {ch['replayed']['command_rms_radps']:.4g}"
@@ -112,6 +119,31 @@ def run(args: argparse.Namespace) -> int:
         print(f"{report['frames']} frames, {report['commands_compared']} commands compared, "
               f"{report['realtime_factor']:.1f}x real time")
     return EXIT_MISMATCH if report["mismatches"] else 0
+
+
+MISMATCH_HINT = ("these mismatches may come from the defaults assumed without metadata (above): a SIL log "
+                 "(savgs record --sil) replays with --cycle-latency-us 0 --exo-angle-deg <its angle, e.g. 120 for "
+                 "the bump>; a log the daemon recorded (savgs daemon --record) with --consumption-order")
+
+
+def metadata_notes(log: str, report: dict[str, Any]) -> list[str]:
+    """The note on a log replayed without its ``.meta.json``: what was assumed, and how to override it."""
+    assumed = report.get("assumed_without_metadata")
+    if assumed is None:
+        return []
+    parts = []
+    if "cycle_latency_us" in assumed:
+        parts.append(f"cycle latency {assumed['cycle_latency_us']:g} µs (the HIL default: the frames received that "
+                     f"long before a command are its cycle's; SIL: 0)")
+    if "exo_angle_deg" in assumed:
+        parts.append(f"exogenous SL angle {assumed['exo_angle_deg']:.7g} deg (decoded from the log's first command, "
+                     f"quantised on the wire)")
+    if "own_frames_received" in assumed:
+        parts.append("the daemon reads its own frames back" if assumed["own_frames_received"]
+                     else "the daemon does not read its own frames back (udp_multicast does: --own-frames yes)")
+    return [f"note: {log} has no metadata ({log}.meta.json is missing): assumed "
+            + ("; ".join(parts) if parts else "nothing (every option given)")
+            + ". A SIL log replays with --cycle-latency-us 0 --exo-angle-deg <its angle, e.g. 120 for the bump>."]
 
 
 def _dumps(obj: Any) -> str:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from common.config import ConfigError, file_sha256
+from common.units import US_PER_S
 from daemon.corner import ControlLaw
 from daemon.main import DaemonConfig, load_daemon_config, load_network, make_control_laws
 from dbc.bus import BusSetupError, load_bus_config, open_bus
@@ -202,7 +203,24 @@ def replay_lockstep(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
             extra["controller_changed_since_recording"] = file_sha256(artifact) != ctl["artifact_sha256"]
     if meta and isinstance(meta.get("daemon_summary"), dict):
         extra["daemon_summary_differences"] = summary_differences(result.ecu_summary, meta["daemon_summary"])
+    if meta is None:
+        extra["assumed_without_metadata"] = assumed_defaults(req, setup, consumption)
     return {**result_json(result), **extra}, result
+
+
+def assumed_defaults(req: ReplayRequest, setup: ReplaySetup, consumption: bool) -> dict[str, Any]:
+    """What a replay of a log without ``.meta.json`` assumed that the command line did not give:
+    ``cycle_latency_us`` (the HIL default: frames received that long before each command count for
+    its cycle), ``exo_angle_deg`` (decoded from the log's first command, quantised on the wire),
+    ``own_frames_received`` (the daemon reads its own frames back: udp_multicast)."""
+    assumed: dict[str, Any] = {}
+    if req.cycle_latency_s is None and not consumption:
+        assumed["cycle_latency_us"] = setup.cycle_latency_s * US_PER_S
+    if req.exo_angle_deg is None:
+        assumed["exo_angle_deg"] = setup.exo_angle_deg
+    if req.own_frames_received is None:
+        assumed["own_frames_received"] = setup.own_frames_received
+    return assumed
 
 
 def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], LockstepResult]:

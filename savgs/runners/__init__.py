@@ -4,7 +4,8 @@ One job: the shared frame of every level (paper §4, DESIGN.md §1): load the se
 suspension (SL locked at its nominal angle) on the plant, run the SAVGS loop through the level's
 module (``LEVEL_RUNNERS``: savgs/runners/level_mil.py, level_sil.py, level_hil.py, each
 ``run_active(request, setup, controller) -> ActiveRun``), and compute the metrics, the SAVGS /
-passive ratios of Tables 1-2, the limit check and the real-time factor once for all of them.
+passive ratios of Tables 1-2, the limit check, the real-time factor and the ``run_check`` verdict
+(``savgs.run_check``: does the figure measure the control or the ECU's fail-safe) once for all of them.
 Another vehicle kind (the full car) adds its field to ``RunRequest`` and its own table of level
 runners beside ``LEVEL_RUNNERS``.
 """
@@ -17,6 +18,7 @@ from firmware_model.step import FirmwareController
 from savgs import mil
 from savgs.errors import UserError
 from savgs.metrics import ratios, run_metrics
+from savgs.run_check import check
 from savgs.runners import level_hil, level_mil, level_sil
 from savgs.runners.request import (
     BUSES,
@@ -65,5 +67,5 @@ def run(req: RunRequest) -> RunResult:
                                               controller.max_speed_rad_s),
         energy_residual_rel=max(passive.energy_residual_rel(), active.energy_residual_rel),
         realtime_factor=passive.duration_s / (passive.wall_s + active.wall_s),
-        savgs=savgs_metrics, ratio=ratios(savgs_metrics, passive_metrics), level_report=active.level_report,
-        runs=runs)
+        savgs=savgs_metrics, ratio=ratios(savgs_metrics, passive_metrics),
+        level_report={**active.level_report, "run_check": check(active.level_report)}, runs=runs)

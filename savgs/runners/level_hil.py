@@ -2,8 +2,9 @@
 
 One job: turn a ``RunRequest`` into a ``savgs.hil.HilRequest`` (``hil_request``, also used by
 ``savgs record --hil``), run it and read back the simulator's ground truth; the level keys are
-``timing`` (daemon and simulator timing summaries, µs), ``ecu`` and ``bus`` (kind, frames,
-worst-case load, the commands the drive saw).
+``timing`` (daemon and simulator timing summaries, µs), ``rt`` (both processes' RT setup and its
+warnings), ``ecu``, ``drive`` (the ECU states of the commands the drive applied during the scenario,
+``savgs.run_check.drive_view``) and ``bus`` (kind, frames, worst-case load, the commands the drive saw).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from firmware_model.step import FirmwareController
 from savgs.errors import UserError
 from savgs.hil import HilError, HilRequest, run_hil
 from savgs.paths import DEFAULT_ARTIFACT
+from savgs.run_check import drive_view
 from savgs.runners.request import ActiveRun, RunRequest
 from savgs.runners.setup import ScenarioSetup
 from sim_bridge import plant
@@ -34,20 +36,29 @@ def hil_request(req: RunRequest, setup: ScenarioSetup, workdir: Path, *, record:
 
 
 def run_active(req: RunRequest, setup: ScenarioSetup, controller: FirmwareController) -> ActiveRun:
-    """The SAVGS run at HIL; the run's files stay in ``req.out_dir`` if given, else are removed."""
+    """The SAVGS run at HIL; the run's files stay in ``req.out_dir`` if given, else in a temporary
+    directory that is removed after a run that succeeded and kept after one that failed (its error
+    names it: the daemon's and the simulator's logs are there)."""
     keep = req.out_dir is not None
     workdir = Path(req.out_dir) if keep else Path(tempfile.mkdtemp(prefix="savgs-hil-"))
     try:
         run = run_hil(hil_request(req, setup, workdir))
         truth = GroundTruth.load(run.ground_truth_path)
     except HilError as exc:
+        if not keep and not any(workdir.iterdir()):   # refused before anything was written: nothing to keep
+            workdir.rmdir()
         raise UserError(str(exc)) from None
-    finally:
+    except KeyboardInterrupt:
         if not keep:
             shutil.rmtree(workdir, ignore_errors=True)
+        raise
+    if not keep:
+        shutil.rmtree(workdir, ignore_errors=True)
     summary, sim = run.daemon_summary, run.sim_metrics
     dv = plant.plant_setup(setup.corner, setup.actuator, setup.inputs.limits, locked=False).dv
-    report = {"timing": {"daemon": summary["timing"], "sim": sim["timing"]}, "ecu": summary["ecu"],
+    report = {"timing": {"daemon": summary["timing"], "sim": sim["timing"]},
+              "rt": {"daemon": summary.get("rt", {}), "sim": sim.get("rt", {})}, "ecu": summary["ecu"],
+              "drive": drive_view(truth.cmd_mode, truth.watchdog_trip_step.size, sim["duration_s"], summary["rate_hz"]),
               "bus": {"kind": run.bus, **summary["bus"], "load_worst_case": summary["bus_load_worst_case"],
                       "commands": sim["commands"]}}
     return ActiveRun(truth.out, dv, truth.omega_cmd_rad_s, sim["duration_s"], sim["energy_residual_rel"], report)

@@ -2,7 +2,8 @@
 
 One job: build the SIL pair for a ``RunRequest`` (``SimNode`` from sim.yaml, ``DaemonConfig``
 from daemon.yaml, the DBC codec) and run it with ``savgs.sil.run_sil``; the level keys are
-``ecu`` (the daemon's cycle summary) and ``bus`` (frames each way, the commands the drive saw).
+``ecu`` (the daemon's cycle summary), ``drive`` (the ECU states of the commands the drive applied,
+``savgs.run_check.drive_view``) and ``bus`` (frames each way, the commands the drive saw).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import can
 from daemon.main import DaemonConfig, load_daemon_config
 from dbc.contract import control_rate_hz, load_contract
 from firmware_model.step import FirmwareController
+from savgs.run_check import drive_view
 from savgs.runners.request import ActiveRun, RunRequest
 from savgs.runners.setup import ScenarioSetup
 from savgs.sil import SilResult, run_sil
@@ -49,6 +51,8 @@ def run_active(req: RunRequest, setup: ScenarioSetup, controller: FirmwareContro
     truth = sil.node.ground_truth()
     res = sil.result
     report = {"ecu": res.ecu_summary,
+              "drive": drive_view(truth.cmd_mode, truth.watchdog_trip_step.size, setup.inputs.duration_s,
+                                  sil.daemon.rate_hz),
               "bus": {"interface": "virtual", "frames_to_ecu": res.frames_to_ecu, "frames_to_sim": res.frames_to_sim,
                       "commands": res.metrics["commands"]}}
     return ActiveRun(truth.out, sil.node.setup.dv, truth.omega_cmd_rad_s, res.wall_s,
