@@ -18,6 +18,7 @@ for its summary.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -25,7 +26,9 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -365,6 +368,27 @@ def run_hil(req: HilRequest) -> HilRun:
     if status != 0 and req.kill_sim_at_s is None:
         raise HilError(f"HIL run failed (exits {inner}); logs in {work}")
     return HilRun(metrics, summary, sim_dir / "groundtruth.npz", record_path, bus, work, daemon_record_path)
+
+
+@contextlib.contextmanager
+def work_directory(keep_in: Path | None, prefix: str = "savgs-hil-") -> Iterator[Path]:
+    """The directory of a run's files: ``keep_in`` when given (always kept), else a temporary one,
+    removed when the block ends or is interrupted and kept when it raises ``HilError`` (whose
+    message names it: the daemon's and the simulator's logs are there), unless still empty."""
+    if keep_in is not None:
+        yield Path(keep_in)
+        return
+    work = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        yield work
+    except HilError:
+        if not any(work.iterdir()):   # refused before anything was written: nothing to keep
+            work.rmdir()
+        raise
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    shutil.rmtree(work, ignore_errors=True)
 
 
 def _read_json(path: Path, what: str) -> dict[str, Any]:

@@ -27,6 +27,12 @@ DEFAULT_DBC = Path(DEFAULT_DBC_PATH)
 DEFAULT_ARTIFACT = Path(DEFAULT_ARTIFACTS["rear"])   # relative: the working directory's out/
 
 
+def where(path: str | Path) -> str:
+    """``path`` as messages show it ("wrote ...", notes): absolute, because the outputs' default ``out/``
+    is under the working directory, which need not be the project's."""
+    return str(Path(path).resolve())
+
+
 def default_artifact_path(axle: str) -> Path:
     """The axle's artifact the daemon flashes (``firmware_model.step.DEFAULT_ARTIFACTS``: rear
     out/controller.json, front out/controller_front.json), out/controller_<axle>.json otherwise."""

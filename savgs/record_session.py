@@ -11,7 +11,6 @@ daemon's consumption-order log kept beside it as ``<stem>.daemon.log``) or a liv
 from __future__ import annotations
 
 import math
-import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -26,7 +25,7 @@ from dbc.codec import load_codec
 from dbc.logs import RunFiles, atomic_log, build_meta
 from savgs.controller_source import obtain_controller
 from savgs.errors import UserError
-from savgs.hil import HilError, run_hil
+from savgs.hil import HilError, run_hil, work_directory
 from savgs.paths import DEFAULT_ARTIFACT, DEFAULT_DBC
 from savgs.record import (
     HIL_CYCLE_LATENCY_S,
@@ -88,26 +87,26 @@ def record_hil(req: RunRequest, out: Path) -> dict[str, Any]:
                       corner_name=req.corner)   # the default artifact is rebuilt if stale
     artifact_path = str(req.controller or DEFAULT_ARTIFACT)
     daemon_cfg = load_daemon_config(req.configs.daemon)
-    with tempfile.TemporaryDirectory(prefix="savgs-record-") as tmp:
-        work = Path(tmp)
-        t0 = time.monotonic()
-        try:
+    try:
+        with work_directory(None, prefix="savgs-record-") as work:
+            t0 = time.monotonic()
             run = run_hil(hil_request(req, setup, work, record=True))
-        except HilError as exc:
-            raise UserError(str(exc)) from None
-        wall = time.monotonic() - t0
-        recorded = run.record_path or work / HIL_RECORD_NAME
-        frames = convert_log(recorded, out)
-        daemon_log = None
-        if run.daemon_record_path is not None and run.daemon_record_path.is_file():
-            daemon_log = keep_daemon_log(run.daemon_record_path, out)
-        interface = "socketcan" if run.bus == "vcan0" else "udp_multicast"
-        meta = build_meta(out, run_files(req.configs, artifact_path), source="hil", frames=frames,
-                          scenario=req.scenario, rate_hz=daemon_cfg.rate_hz, exo_angle_deg=inputs.theta_e_offset_deg,
-                          bus={"interface": interface, "kind": run.bus}, cycle_latency_s=HIL_CYCLE_LATENCY_S,
-                          extra={"seed": req.seed, "duration_s": inputs.duration_s,
-                                 "daemon_summary": run.daemon_summary.get("ecu"),
-                                 "daemon_timing": run.daemon_summary.get("timing")})
+            wall = time.monotonic() - t0
+            recorded = run.record_path or work / HIL_RECORD_NAME
+            frames = convert_log(recorded, out)
+            daemon_log = None
+            if run.daemon_record_path is not None and run.daemon_record_path.is_file():
+                daemon_log = keep_daemon_log(run.daemon_record_path, out)
+            interface = "socketcan" if run.bus == "vcan0" else "udp_multicast"
+            meta = build_meta(out, run_files(req.configs, artifact_path), source="hil", frames=frames,
+                              scenario=req.scenario, rate_hz=daemon_cfg.rate_hz,
+                              exo_angle_deg=inputs.theta_e_offset_deg,
+                              bus={"interface": interface, "kind": run.bus}, cycle_latency_s=HIL_CYCLE_LATENCY_S,
+                              extra={"seed": req.seed, "duration_s": inputs.duration_s,
+                                     "daemon_summary": run.daemon_summary.get("ecu"),
+                                     "daemon_timing": run.daemon_summary.get("timing")})
+    except HilError as exc:
+        raise UserError(str(exc)) from None
     return {"frames": frames, "duration_s": inputs.duration_s, "realtime_factor": inputs.duration_s / wall,
             "meta": meta, "daemon_log": str(daemon_log) if daemon_log else None}
 

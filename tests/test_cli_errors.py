@@ -169,3 +169,52 @@ def test_replay_without_metadata_json_note_on_stderr(bare_sil_log):
 def test_replay_with_metadata_has_no_note():
     res = _cli("replay", str(DATA / "bump_sil.log"))
     assert res.returncode == 0 and "has no metadata" not in res.stdout
+
+
+# --- smaller cases -------------------------------------------------------------------------------------
+
+def test_record_scenario_without_a_source_says_what_is_needed(tmp_path):
+    res = _cli("record", str(tmp_path / "x.log"), "--scenario", "bump")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "--duration S or --frames N" in res.stderr and "add --sil" in res.stderr and "--hil" in res.stderr
+    assert not (tmp_path / "x.log").exists()
+
+
+def test_simulate_refuses_a_bus_below_hil():
+    res = _cli("simulate", "--scenario", "bump", "--level", "sil", "--bus", "vcan0")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "--bus vcan0 is for --level hil" in res.stderr and "virtual bus" in res.stderr
+
+
+def test_busload_over_its_limit_exits_1_and_says_so():
+    res = _cli("busload", "--bitrate", "250000")
+    assert res.returncode == 1
+    assert "OVER the 50 % design limit (exit status 1)" in res.stdout
+    ok = _cli("busload")
+    assert ok.returncode == 0 and "ok" in ok.stdout.splitlines()[-1]
+
+
+def test_geometry_text_is_rounded_with_units_json_keeps_precision():
+    text = _cli("geometry")
+    js = json.loads(_cli("geometry", "--json").stdout)
+    assert text.returncode == 0
+    rows = dict(line.split(None, 1) for line in text.stdout.splitlines())
+    assert rows["k_eq"].endswith("N/m") and rows["f_sprung_hz"].endswith("Hz")
+    assert rows["R_SD"] == f"{js['R_SD']:.4g}" != repr(js["R_SD"])
+    assert len(repr(js["R_SD"])) > 8            # the JSON value is not rounded
+
+
+def test_stale_default_controller_is_kept_aside_and_said(artifact_path, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    old = out / "controller.json"
+    old.write_bytes(Path(artifact_path).read_bytes())
+    config = tmp_path / "controller.yaml"        # the same weights, another file: another config hash
+    config.write_text((REPO / "config" / "controller.yaml").read_text() + "\n# edited\n")
+    res = _cli("simulate", "--scenario", "bump", "--duration", "0.5", "--controller-config", str(config),
+               cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "was synthesised from another configuration" in res.stderr
+    assert f"kept as {out / 'controller.stale.json'}" in res.stderr and "re-run" not in res.stderr
+    assert (out / "controller.stale.json").read_bytes() == Path(artifact_path).read_bytes()
+    assert old.read_bytes() != Path(artifact_path).read_bytes()

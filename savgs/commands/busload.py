@@ -89,7 +89,8 @@ def format_table(result: BusLoad, name: str | None = None) -> str:
 
     rows = [cells(f) for f in result.frames]
     total = result.load_worst_case
-    verdict = "ok" if total <= LOAD_LIMIT else f"OVER the {LOAD_LIMIT * PERCENT:.0f} % limit"
+    verdict = ("ok" if total <= LOAD_LIMIT else
+               f"OVER the {LOAD_LIMIT * PERCENT:.0f} % design limit (exit status {EXIT_OVER_LIMIT})")
     footer = ("total", *([""] * (len(header) - 2)), f"{total * PERCENT:.2f}")
     widths = [max(len(r[i]) for r in (header, *rows, footer)) for i in range(len(header))]
 

@@ -11,6 +11,7 @@ from common.atomic import write_text
 from savgs import runners
 from savgs.commands.options import add_config_arguments, run_request
 from savgs.commands.simulate import print_table
+from savgs.paths import where
 from sim_bridge.scenarios import load_scenario
 
 
@@ -34,5 +35,5 @@ def run(args: argparse.Namespace) -> int:
                       result.runs["passive"].setup.corner, exo_offset_deg,
                       f"Bump 5 cm x 2 m at 20 km/h (§4.2.1), MIL, {report['limits']} limits, from t = 0")
     write_text(out_dir / "bump.json", json.dumps(report, indent=2) + "\n")
-    print(f"wrote {out_dir / 'bump.png'} and {out_dir / 'bump.json'}")
+    print(f"wrote {where(out_dir / 'bump.png')} and {where(out_dir / 'bump.json')}")
     return 0

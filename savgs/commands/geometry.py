@@ -51,5 +51,22 @@ def run(args: argparse.Namespace) -> int:
         emit_json(report)
         return 0
     for key, value in report.items():
-        print(f"{key:22s} {value}")
+        unit = TEXT_UNITS.get(key, "")
+        print(f"{key:22s} {_rounded(value)}{' ' + unit if unit else ''}")
     return 0
+
+
+# Units of the text output (the JSON keys are SI and keep full precision).
+TEXT_UNITS = {"R_SD": "", "dR_dzH": "1/m", "alpha_peak_m_per_rad": "m/rad", "alpha_peak_deg": "deg",
+              "alpha_zero_deg": "deg", "alpha_band_rel": "(relative, over ±50 mm travel)", "k_eq": "N/m",
+              "c_eq": "N s/m", "f_sprung_hz": "Hz", "f_wheelhop_hz": "Hz", "sd_preload_n": "N",
+              "theta_sl_min_deg": "deg"}
+TEXT_DIGITS = 4   # significant digits in the text output: the design data's own precision
+
+
+def _rounded(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.0f}" if abs(value) >= 10 ** TEXT_DIGITS else f"{value:.{TEXT_DIGITS}g}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_rounded(v) for v in value) + "]"
+    return str(value)

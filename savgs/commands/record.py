@@ -63,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
         check_log_suffix(out)
     except ReplayError as exc:
         raise UserError(str(exc)) from None
+    if not (args.sil or args.hil) and args.duration is None and args.frames is None:
+        run_hint = (f"; --scenario {args.scenario} alone starts no run: add --sil (virtual bus, deterministic) or "
+                    f"--hil (daemon and simulator processes) to record one" if args.scenario else "")
+        raise UserError(f"recording the bus of --bus-config needs --duration S or --frames N{run_hint}")
     if args.sil:
         report = record_session.record_sil(_run_request(args), out)
     elif args.hil:

@@ -126,6 +126,10 @@ def fail_safe_line(check: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     if args.vehicle == "full":
         return full_car.run_simulate(args)
+    if args.level != "hil" and args.bus != "auto":
+        how = "over python-can's virtual bus inside one process" if args.level == "sil" else "without a bus"
+        raise UserError(f"--bus {args.bus} is for --level hil: {args.level.upper()} runs {how}; "
+                        f"use --level hil --bus {args.bus}")
     if args.scenario not in SCENARIO_NAMES:
         raise UserError(f"--scenario {args.scenario}: not a quarter-car scenario ({', '.join(SCENARIO_NAMES)})")
     req = run_request(args, scenario=args.scenario, level=args.level, limits=args.limits, duration_s=args.duration,

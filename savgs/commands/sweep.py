@@ -15,6 +15,7 @@ import numpy as np
 from savgs import reports
 from savgs.cli import emit_json
 from savgs.commands.options import add_config_arguments, run_request
+from savgs.paths import where
 from sim_bridge.scenarios import SCENARIO_NAMES
 
 DEFAULT_OUT_DIR = "out/sweep"
@@ -62,5 +63,5 @@ def run(args: argparse.Namespace) -> int:
           f"{paper['zs_acc_rms_ratio_at_optimum']:.3f}), ΔF_tz {opt['tire_force_dyn_rms_ratio']:.3f} (paper "
           f"{paper['tire_force_dyn_rms_ratio_at_optimum']:.3f}), {opt['power_avg_w']:.0f} W (paper "
           f"{paper['power_avg_w_at_optimum']:.0f} W); limits respected: {report['limits_respected']}")
-    print(f"wrote {', '.join(files.values())}")
+    print(f"wrote {', '.join(where(f) for f in files.values())}")
     return 0

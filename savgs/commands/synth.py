@@ -16,7 +16,13 @@ import numpy as np
 
 from common.atomic import write_bytes
 from savgs.cli import emit_json
-from savgs.paths import DEFAULT_ARTIFACT, DEFAULT_CONTROLLER_CONFIG, DEFAULT_VEHICLE_CONFIG, default_artifact_path
+from savgs.paths import (
+    DEFAULT_ARTIFACT,
+    DEFAULT_CONTROLLER_CONFIG,
+    DEFAULT_VEHICLE_CONFIG,
+    default_artifact_path,
+    where,
+)
 
 DATA_SUBDIR = "synth"
 DEFAULT_CORNER = "rear"  # the paper's main case; another axle gets its own artifact and data dir
@@ -80,5 +86,5 @@ def run(args: argparse.Namespace) -> int:
             f"Tustin at {dcfg.rate_hz:g} Hz: closed-loop max |z| {disc.closed_loop_pole_radius:.7f} "
             f"({'stable' if disc.stable else 'UNSTABLE'}), error at {dcfg.check_frequency_hz:g} Hz "
             f"{100 * disc.tustin_error:.1f} %\n"
-            f"artifact {out}; data and plots in {data_dir}\n")
+            f"artifact {where(out)}; data and plots in {where(data_dir)}\n")
     return 0 if disc.stable else 1

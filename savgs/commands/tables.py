@@ -16,6 +16,7 @@ from savgs import reports
 from savgs.cli import UserError, emit_json
 from savgs.commands import full_car
 from savgs.commands.options import add_config_arguments, run_request
+from savgs.paths import where
 from sim_bridge.scenarios import load_scenario
 
 DEFAULT_OUT_DIR = "out/tables"
@@ -81,5 +82,5 @@ def run(args: argparse.Namespace) -> int:
         emit_json(report)
     else:
         print(markdown, end="")
-        print(f"wrote {', '.join(files.values())}")
+        print(f"wrote {', '.join(where(f) for f in files.values())}")
     return 0

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import sys
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +29,7 @@ from firmware_model.artifact import controller_config_hash, load_artifact
 from firmware_model.step import FirmwareController, load_firmware_params
 from firmware_model.vehicle import corner_design, load_vehicle
 from savgs.errors import UserError
-from savgs.hil import HilError, HilRequest, run_hil
+from savgs.hil import HilError, HilRequest, run_hil, work_directory
 from savgs.paths import (
     DEFAULT_ARTIFACT,
     DEFAULT_BUS_CONFIG,
@@ -230,22 +229,23 @@ def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
     meta = read_meta(log_path) or {}
     cfg = load_daemon_config(req.daemon_config)
     keep = req.out_dir is not None
-    work = Path(req.out_dir) if keep else Path(tempfile.mkdtemp(prefix="savgs-replay-"))
     template = (sys.executable, "-m", "savgs", "replay", str(log_path.resolve()), "--mode", "play",
                 "--bus-config", "{bus_yaml}")
     exo = exo_angle_deg(req, meta, log, codec, cfg)
-    hil_req = HilRequest(scenario=meta.get("scenario") or "replay", duration_s=log.duration_s + REALTIME_MARGIN_S,
-                         bus=req.bus, exo_angle_deg=exo, artifact_path=str(req.controller or DEFAULT_ARTIFACT),
-                         controller_config=str(req.controller_config or DEFAULT_CONTROLLER_CONFIG),
-                         vehicle_path=str(req.vehicle_config), corner=req.corner, sim_config=str(DEFAULT_SIM_CONFIG),
-                         daemon_config=str(req.daemon_config), bus_config=str(req.bus_config), workdir=work,
-                         record=True, sim_cmd_template=template)
     try:
-        run = run_hil(hil_req)
+        with work_directory(req.out_dir, prefix="savgs-replay-") as work:
+            hil_req = HilRequest(
+                scenario=meta.get("scenario") or "replay", duration_s=log.duration_s + REALTIME_MARGIN_S,
+                bus=req.bus, exo_angle_deg=exo, artifact_path=str(req.controller or DEFAULT_ARTIFACT),
+                controller_config=str(req.controller_config or DEFAULT_CONTROLLER_CONFIG),
+                vehicle_path=str(req.vehicle_config), corner=req.corner, sim_config=str(DEFAULT_SIM_CONFIG),
+                daemon_config=str(req.daemon_config), bus_config=str(req.bus_config), workdir=work,
+                record=True, sim_cmd_template=template)
+            run = run_hil(hil_req)
+            returned = run.record_path or work / HIL_RECORD_NAME
+            back = read_log(returned, codec)
     except HilError as exc:
         raise UserError(str(exc)) from None
-    returned = run.record_path or work / HIL_RECORD_NAME
-    back = read_log(returned, codec)
     setup = ReplaySetup(cfg.ecu, cfg.rate_hz, cfg.max_frames_per_cycle, exo,
                         own_frames_received=run.bus != "vcan0", tol=req.tol, resolve=req.evidence,
                         cycle_latency_s=HIL_CYCLE_LATENCY_S, window_s=req.window_s)

@@ -9,13 +9,11 @@ warnings), ``ecu``, ``drive`` (the ECU states of the commands the drive applied 
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from pathlib import Path
 
 from firmware_model.step import FirmwareController
 from savgs.errors import UserError
-from savgs.hil import HilError, HilRequest, run_hil
+from savgs.hil import HilError, HilRequest, run_hil, work_directory
 from savgs.paths import DEFAULT_ARTIFACT
 from savgs.run_check import drive_view
 from savgs.runners.request import ActiveRun, RunRequest
@@ -39,21 +37,12 @@ def run_active(req: RunRequest, setup: ScenarioSetup, controller: FirmwareContro
     """The SAVGS run at HIL; the run's files stay in ``req.out_dir`` if given, else in a temporary
     directory that is removed after a run that succeeded and kept after one that failed (its error
     names it: the daemon's and the simulator's logs are there)."""
-    keep = req.out_dir is not None
-    workdir = Path(req.out_dir) if keep else Path(tempfile.mkdtemp(prefix="savgs-hil-"))
     try:
-        run = run_hil(hil_request(req, setup, workdir))
-        truth = GroundTruth.load(run.ground_truth_path)
+        with work_directory(req.out_dir) as workdir:
+            run = run_hil(hil_request(req, setup, workdir))
+            truth = GroundTruth.load(run.ground_truth_path)
     except HilError as exc:
-        if not keep and not any(workdir.iterdir()):   # refused before anything was written: nothing to keep
-            workdir.rmdir()
         raise UserError(str(exc)) from None
-    except KeyboardInterrupt:
-        if not keep:
-            shutil.rmtree(workdir, ignore_errors=True)
-        raise
-    if not keep:
-        shutil.rmtree(workdir, ignore_errors=True)
     summary, sim = run.daemon_summary, run.sim_metrics
     dv = plant.plant_setup(setup.corner, setup.actuator, setup.inputs.limits, locked=False).dv
     report = {"timing": {"daemon": summary["timing"], "sim": sim["timing"]},
