@@ -39,6 +39,7 @@ import yaml
 from common.atomic import write_text
 from common.procs import reap
 from dbc.contract import load_contract
+from savgs import progress
 from sim_bridge.node import load_sim_config
 
 MULTICAST_ROUTE = "224.0.0.0/4"
@@ -151,18 +152,25 @@ def probe_namespace(prefix: list[str]) -> None:
                    f"Or run on vcan0 (--bus vcan0) where it exists and is up.")
 
 
-def launch(plan: HilPlan, *, isolated: bool) -> int:
-    """Run the plan (inside a fresh namespace when ``isolated``); returns its exit status."""
+def launch(plan: HilPlan, *, isolated: bool, status_hint: str = "") -> int:
+    """Run the plan (inside a fresh namespace when ``isolated``); returns its exit status. A status
+    line on stderr (``savgs.progress``) shows the wall time so far and ``status_hint``."""
     plan_path = Path(plan.workdir) / "plan.json"
     write_text(plan_path, json.dumps(asdict(plan), indent=1))
     cmd = [sys.executable, "-m", "savgs.hil", str(plan_path)]
     if isolated:
         cmd = namespace_prefix() + cmd
     proc = subprocess.Popen(cmd)
+    deadline = time.monotonic() + plan.timeout_s + STARTUP_GRACE_S + STOP_GRACE_S
     try:
-        return proc.wait(timeout=plan.timeout_s + STARTUP_GRACE_S + STOP_GRACE_S)
-    except subprocess.TimeoutExpired:
-        raise HilError(f"HIL run did not finish within {plan.timeout_s:.0f} s (+ grace)") from None
+        with progress.bar(f"HIL run: daemon and simulator processes ({status_hint})",
+                          bar_format="{desc}: {elapsed} wall") as shown:
+            while (status := proc.poll()) is None:
+                if time.monotonic() > deadline:
+                    raise HilError(f"HIL run did not finish within {plan.timeout_s:.0f} s (+ grace)")
+                time.sleep(POLL_S)
+                shown.update(0)
+            return status
     finally:  # also on Ctrl-C/SIGTERM: SIGTERM lets the inner orchestrator stop and reap both processes
         reap(proc, grace_s=STOP_GRACE_S)
 
@@ -355,7 +363,8 @@ def run_hil(req: HilRequest) -> HilRun:
                    restart_sim_cmd=sim_cmd("sim_restart") if req.restart_sim_at_s is not None else None,
                    restart_sim_at_s=req.restart_sim_at_s, timeout_s=req.duration_s * 3 + STARTUP_GRACE_S,
                    sim_frame_ids=_sensor_frame_ids(req.sim_config))
-    status = launch(plan, isolated=bus == "isolated")
+    status = launch(plan, isolated=bus == "isolated",
+                    status_hint=f"{req.scenario}, {req.duration_s:g} s after a start-up of a few s, {bus}")
     if not (work / "inner.json").exists():
         who = "the namespace launcher (unshare) or the orchestrator" if bus == "isolated" else "the orchestrator"
         raise HilError(f"the HIL run did not start: {who} exited with status {status} before writing its status "

@@ -29,7 +29,7 @@ from dbc.contract import control_rate_hz, load_contract
 from firmware_model.artifact import ControllerArtifact
 from firmware_model.step import FirmwareController, FirmwareParams, load_firmware_params
 from firmware_model.vehicle import CornerDesign
-from savgs import mil, runners
+from savgs import mil, progress, runners
 from savgs.controller_source import obtain_controller
 from savgs.errors import UserError
 from savgs.metrics import ratios, run_metrics
@@ -91,11 +91,14 @@ def run_tables(base: RunRequest) -> dict[tuple[str, str], RunResult]:
     ``base.duration_s`` applies to the random roads only: the events (bump, load transfer)
     keep their configured window, which defines their RMS."""
     results = {}
-    for scenario, limits in table_runs():
-        duration = base.duration_s if scenario in TABLE2_SCENARIOS else None
-        req = dataclasses.replace(base, scenario=scenario, level="mil", limits=limits, duration_s=duration,
-                                  passive_only=False)
-        results[(scenario, limits)] = runners.run(req)
+    with progress.bar("tables: MIL runs", total=len(table_runs()), unit="run") as shown:
+        for scenario, limits in table_runs():
+            shown.set_postfix_str(f"{scenario}, {limits} limits")
+            duration = base.duration_s if scenario in TABLE2_SCENARIOS else None
+            req = dataclasses.replace(base, scenario=scenario, level="mil", limits=limits, duration_s=duration,
+                                      passive_only=False)
+            results[(scenario, limits)] = runners.run(req)
+            shown.update()
     return results
 
 
@@ -325,7 +328,12 @@ def run_sweep(req: RunRequest, offsets_deg: FloatArray) -> tuple[dict, dict[floa
     passive_run = mil.run_passive(rig.corner, rig.actuator, rig.inputs)
     load = rig.corner.static_tyre_load_n
     passive = run_metrics(passive_run.out, load)
-    runs = {float(off): savgs_at_offset(rig, float(off)) for off in offsets_deg}
+    runs = {}
+    with progress.bar(f"sweep: {req.scenario} at each Δθ_e", total=offsets_deg.size, unit="run") as shown:
+        for off in offsets_deg:
+            shown.set_postfix_str(f"{off:.1f} deg")
+            runs[float(off)] = savgs_at_offset(rig, float(off))
+            shown.update()
     swept = [off for off in runs if abs(off - reference_offset) <= OFFSET_MATCH_DEG]
     reference_run = runs[swept[0]] if swept else savgs_at_offset(rig, reference_offset)
     active = [run_metrics(runs[float(off)].out, load) for off in offsets_deg]

@@ -23,7 +23,11 @@ from daemon.main import DaemonConfig
 from dbc.codec import Codec
 from dbc.contract import resolve_network
 from firmware_model.step import FirmwareController
+from savgs import progress
 from sim_bridge.node import SimNode
+
+PROGRESS_STEP_S = 0.5   # simulated seconds between progress updates
+SIL_BAR = "{desc}: {percentage:3.0f}% {n:.1f} of {total:.1f} s simulated [{elapsed} wall, {remaining} left]"
 
 
 @dataclass(frozen=True)
@@ -56,10 +60,14 @@ def run_sil(node: SimNode, daemon_cfg: DaemonConfig, codec: Codec, law: Firmware
     period_s = 1.0 / daemon_cfg.rate_hz
     end_s = node.end_time_s
     to_ecu = to_sim = 0
-    with can.Bus(**options) as sim_bus, can.Bus(**options) as ecu_bus:
+    progress_every = max(1, round(PROGRESS_STEP_S / period_s))
+    with (can.Bus(**options) as sim_bus, can.Bus(**options) as ecu_bus,
+          progress.bar("SIL run", total=round(end_s, 3), bar_format=SIL_BAR) as shown):
         t0 = time.perf_counter()
         k = 0
         while (now_s := k * period_s) <= end_s:
+            if k % progress_every == 0 and k:
+                shown.update(progress_every * period_s)
             for frame in node.advance(now_s, _drain(sim_bus)):
                 sim_bus.send(frame)
                 to_ecu += 1

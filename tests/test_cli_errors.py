@@ -218,3 +218,22 @@ def test_stale_default_controller_is_kept_aside_and_said(artifact_path, tmp_path
     assert f"kept as {out / 'controller.stale.json'}" in res.stderr and "re-run" not in res.stderr
     assert (out / "controller.stale.json").read_bytes() == Path(artifact_path).read_bytes()
     assert old.read_bytes() != Path(artifact_path).read_bytes()
+
+
+# --- progress -----------------------------------------------------------------------------------------
+
+def test_progress_on_stderr_never_on_json_stdout(artifact_path, tmp_path):
+    env = {"SAVGS_PROGRESS": "1"}
+    sil = _cli("simulate", "--scenario", "road_a", "--level", "sil", "--duration", "1", "--controller",
+               str(artifact_path), "--json", cwd=tmp_path, env=env)
+    assert sil.returncode == 0, sil.stderr
+    assert json.loads(sil.stdout)["level"] == "sil"          # stdout: one JSON object and nothing else
+    assert "SIL run" in sil.stderr and "s simulated" in sil.stderr
+    sweep = _cli("sweep", "--offsets", "90,100", "--duration", "0.5", "--controller", str(artifact_path),
+                 "--out", str(tmp_path / "sweep"), "--json", cwd=tmp_path, env=env)
+    assert sweep.returncode == 0, sweep.stderr
+    assert json.loads(sweep.stdout)["offsets_deg"] == [90.0, 100.0]
+    assert "sweep: road_a at each Δθ_e" in sweep.stderr and "2/2" in sweep.stderr
+    quiet = _cli("sweep", "--offsets", "90", "--duration", "0.5", "--controller", str(artifact_path),
+                 "--out", str(tmp_path / "sweep"), cwd=tmp_path, env={"SAVGS_PROGRESS": "0"})
+    assert quiet.returncode == 0 and "sweep: road_a" not in quiet.stderr
