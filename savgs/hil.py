@@ -37,6 +37,7 @@ import can
 import yaml
 
 from common.atomic import write_text
+from common.config import read_yaml
 from common.procs import reap
 from dbc.contract import load_contract
 from savgs import progress
@@ -309,6 +310,13 @@ class HilRequest:
     # Another program in the simulator's place (fault injection, replay): "{bus_yaml}" in it is
     # replaced by the run's bus config.
     sim_cmd_template: tuple[str, ...] | None = None
+    # The daemon's control_law.args instead of artifact/vehicle/controller_config (the full car:
+    # one artifact per axle); and an override of ecu.supervisor.fault_domain.
+    law_args: dict[str, Any] | None = None
+    fault_domain: str | None = None
+    # Extra start-up allowance on top of STARTUP_GRACE_S, s (the full car's plant compiles longer,
+    # and a restarted simulator compiles again).
+    extra_startup_s: float = 0.0
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
@@ -331,10 +339,14 @@ def run_hil(req: HilRequest) -> HilRun:
     interface = "socketcan" if bus == "vcan0" else "udp_multicast"
     bus_yaml = work / "bus.yaml"
     kwargs = write_bus_config(req.bus_config, bus_yaml, interface)
-    daemon_data = yaml.safe_load(Path(req.daemon_config).read_text())
-    daemon_data["control_law"]["args"] = {"artifact": str(Path(req.artifact_path).resolve()),
-                                          "vehicle": str(Path(req.vehicle_path).resolve()),
-                                          "controller_config": str(Path(req.controller_config).resolve())}
+    daemon_data = read_yaml(req.daemon_config)   # a merge patch resolved against its base
+    if daemon_data.get("network") is not None:    # relative to the original file, not to the copy
+        daemon_data["network"] = str((Path(req.daemon_config).resolve().parent / daemon_data["network"]).resolve())
+    daemon_data["control_law"]["args"] = req.law_args if req.law_args is not None else {
+        "artifact": str(Path(req.artifact_path).resolve()), "vehicle": str(Path(req.vehicle_path).resolve()),
+        "controller_config": str(Path(req.controller_config).resolve())}
+    if req.fault_domain is not None:
+        daemon_data["ecu"]["supervisor"]["fault_domain"] = req.fault_domain
     daemon_data["paths"] = {"timing_histogram": str(work / "daemon_timing.json"),
                             "summary": str(work / "daemon_summary.json")}
     daemon_yaml = work / "daemon.yaml"
@@ -361,7 +373,8 @@ def run_hil(req: HilRequest) -> HilRun:
                    record_path=str(record_path) if record_path else None, bus_kwargs=kwargs,
                    kill_sim_at_s=req.kill_sim_at_s,
                    restart_sim_cmd=sim_cmd("sim_restart") if req.restart_sim_at_s is not None else None,
-                   restart_sim_at_s=req.restart_sim_at_s, timeout_s=req.duration_s * 3 + STARTUP_GRACE_S,
+                   restart_sim_at_s=req.restart_sim_at_s,
+                   timeout_s=req.duration_s * 3 + STARTUP_GRACE_S + req.extra_startup_s,
                    sim_frame_ids=_sensor_frame_ids(req.sim_config))
     status = launch(plan, isolated=bus == "isolated",
                     status_hint=f"{req.scenario}, {req.duration_s:g} s after a start-up of a few s, {bus}")

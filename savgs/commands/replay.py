@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from common.atomic import write_text
-from dbc.codec import DEFAULT_DBC_PATH, load_codec
+from daemon.main import load_daemon_config, load_network
 from savgs.cli import UserError, emit_json
 from savgs.paths import DEFAULT_BUS_CONFIG, DEFAULT_DAEMON_CONFIG, DEFAULT_FIRMWARE_CONFIG, DEFAULT_VEHICLE_CONFIG
 from savgs.replay import DEFAULT_TOL, DEFAULT_WINDOW_S, HIL_CYCLE_LATENCY_S, ReplayError, diff_text, session
@@ -37,7 +37,7 @@ REPORT_NAME = "replay.json"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="replay a recorded log through the daemon and compare its commands",
                        description=__doc__.splitlines()[0])
-    p.add_argument("log", metavar="LOG", help="recorded log (.log candump, .asc, .blf)")
+    p.add_argument("log", metavar="LOG", help="recorded log (.log candump, .asc, .blf, .mf4)")
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime", "play"),
                    help="lockstep (default): through the ECU core on the log's clock, exit 1 on any mismatch; "
                    "realtime: the daemon on a real bus fed with the log, then checked in lockstep; "
@@ -87,7 +87,7 @@ def replay_request(args: argparse.Namespace) -> ReplayRequest:
 
 def run(args: argparse.Namespace) -> int:
     req = replay_request(args)
-    codec = load_codec(DEFAULT_DBC_PATH)
+    codec = load_network(load_daemon_config(req.daemon_config))[0]   # the contract the daemon ran with
     try:
         if args.mode == "play":
             rep = session.play(req, codec)
