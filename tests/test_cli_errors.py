@@ -147,8 +147,17 @@ def bare_sil_log(tmp_path_factory) -> Path:
     return path
 
 
-def test_replay_without_metadata_says_what_it_assumed(bare_sil_log):
-    res = _cli("replay", str(bare_sil_log), "--show", "2")
+@pytest.fixture(scope="module")
+def replay_cwd(artifact_path, tmp_path_factory) -> Path:
+    """A working directory whose out/controller.json (the daemon's default artifact) is current."""
+    cwd = tmp_path_factory.mktemp("replay_cwd")
+    (cwd / "out").mkdir()
+    (cwd / "out" / "controller.json").write_bytes(Path(artifact_path).read_bytes())
+    return cwd
+
+
+def test_replay_without_metadata_says_what_it_assumed(bare_sil_log, replay_cwd):
+    res = _cli("replay", str(bare_sil_log), "--show", "2", cwd=replay_cwd)
     assert res.returncode == 1                     # HIL defaults on a SIL log: mismatches
     out = res.stdout
     assert "has no metadata" in out and f"{bare_sil_log}.meta.json is missing" in out
@@ -157,8 +166,9 @@ def test_replay_without_metadata_says_what_it_assumed(bare_sil_log):
     assert "these mismatches may come from the defaults assumed" in out
 
 
-def test_replay_without_metadata_json_note_on_stderr(bare_sil_log):
-    res = _cli("replay", str(bare_sil_log), "--json", "--cycle-latency-us", "0", "--exo-angle-deg", "120")
+def test_replay_without_metadata_json_note_on_stderr(bare_sil_log, replay_cwd):
+    res = _cli("replay", str(bare_sil_log), "--json", "--cycle-latency-us", "0", "--exo-angle-deg", "120",
+               cwd=replay_cwd)
     assert res.returncode == 0, res.stderr         # the options the note names reproduce the SIL log
     report = json.loads(res.stdout)
     assert report["mismatches"] == 0 and report["metadata"] is False
@@ -166,8 +176,8 @@ def test_replay_without_metadata_json_note_on_stderr(bare_sil_log):
     assert "has no metadata" in res.stderr
 
 
-def test_replay_with_metadata_has_no_note():
-    res = _cli("replay", str(DATA / "bump_sil.log"))
+def test_replay_with_metadata_has_no_note(replay_cwd):
+    res = _cli("replay", str(DATA / "bump_sil.log"), cwd=replay_cwd)
     assert res.returncode == 0 and "has no metadata" not in res.stdout
 
 
