@@ -18,6 +18,7 @@ when the simulator is done it stops the daemon with SIGTERM and waits for its su
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -25,7 +26,9 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +40,7 @@ from common.atomic import write_text
 from common.config import read_yaml
 from common.procs import reap
 from dbc.contract import load_contract
+from savgs import progress
 from sim_bridge.node import load_sim_config
 
 MULTICAST_ROUTE = "224.0.0.0/4"
@@ -45,6 +49,11 @@ STARTUP_GRACE_S = 60.0       # JIT compile, alpha map, imports: generous on a lo
 STOP_GRACE_S = 15.0          # SIGTERM -> summary written
 RECORDER_START_S = 0.3       # let the recorder join before the first frame
 POLL_S = 0.05
+PROBE_TIMEOUT_S = 10.0       # unshare ... true: milliseconds when permitted
+# (sysctl, the value that permits it): Debian/Ubuntu's switch, the namespace count limit (0 = none),
+# Ubuntu 24.04's AppArmor restriction.
+USERNS_SYSCTLS = (("kernel.unprivileged_userns_clone", "=1"), ("user.max_user_namespaces", " > 0"),
+                  ("kernel.apparmor_restrict_unprivileged_userns", "=0"))
 DAEMON_RECORD_NAME = "daemon_frames.log"   # the daemon's own consumption-order log (daemon.log is its stderr)
 
 
@@ -120,18 +129,56 @@ def namespace_prefix() -> list[str]:
     return [unshare, "--user", "--map-root-user", "--net", "--"]
 
 
-def launch(plan: HilPlan, *, isolated: bool) -> int:
-    """Run the plan (inside a fresh namespace when ``isolated``); returns its exit status."""
+def userns_settings() -> str:
+    """The kernel settings that allow unprivileged user namespaces, with their values here."""
+    parts = []
+    for name, want in USERNS_SYSCTLS:
+        path = Path("/proc/sys") / name.replace(".", "/")
+        try:
+            now = path.read_text().strip()
+        except OSError:
+            now = "absent here"
+        parts.append(f"sysctl {name}{want} (now {now})")
+    return ", ".join(parts)
+
+
+def probe_namespace(prefix: list[str]) -> None:
+    """Enter and leave a namespace as the launcher will (``prefix`` + ``true``); HilError saying what
+    is needed when the kernel refuses (no root/CAP_SYS_ADMIN, unprivileged user namespaces off)."""
+    try:
+        res = subprocess.run([*prefix, "true"], capture_output=True, text=True, timeout=PROBE_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        res = subprocess.CompletedProcess(prefix, 1, "", str(exc))
+    if res.returncode == 0:
+        return
+    lines = res.stderr.strip().splitlines()
+    why = lines[-1] if lines else f"exit status {res.returncode}"
+    command = " ".join(["unshare", *prefix[1:-1]])
+    raise HilError(f"--bus isolated: cannot create the run's private network namespace ({command}: {why}). "
+                   f"It needs root with CAP_SYS_ADMIN (sudo; not in a container without it), or, as a normal "
+                   f"user, unprivileged user namespaces enabled: {userns_settings()}. "
+                   f"Or run on vcan0 (--bus vcan0) where it exists and is up.")
+
+
+def launch(plan: HilPlan, *, isolated: bool, status_hint: str = "") -> int:
+    """Run the plan (inside a fresh namespace when ``isolated``); returns its exit status. A status
+    line on stderr (``savgs.progress``) shows the wall time so far and ``status_hint``."""
     plan_path = Path(plan.workdir) / "plan.json"
     write_text(plan_path, json.dumps(asdict(plan), indent=1))
     cmd = [sys.executable, "-m", "savgs.hil", str(plan_path)]
     if isolated:
         cmd = namespace_prefix() + cmd
     proc = subprocess.Popen(cmd)
+    deadline = time.monotonic() + plan.timeout_s + STARTUP_GRACE_S + STOP_GRACE_S
     try:
-        return proc.wait(timeout=plan.timeout_s + STARTUP_GRACE_S + STOP_GRACE_S)
-    except subprocess.TimeoutExpired:
-        raise HilError(f"HIL run did not finish within {plan.timeout_s:.0f} s (+ grace)") from None
+        with progress.bar(f"HIL run: daemon and simulator processes ({status_hint})",
+                          bar_format="{desc}: {elapsed} wall") as shown:
+            while (status := proc.poll()) is None:
+                if time.monotonic() > deadline:
+                    raise HilError(f"HIL run did not finish within {plan.timeout_s:.0f} s (+ grace)")
+                time.sleep(POLL_S)
+                shown.update(0)
+            return status
     finally:  # also on Ctrl-C/SIGTERM: SIGTERM lets the inner orchestrator stop and reap both processes
         reap(proc, grace_s=STOP_GRACE_S)
 
@@ -346,6 +393,8 @@ def _cli(*args: str) -> list[str]:
 def run_hil(req: HilRequest) -> HilRun:
     """Start daemon and simulator as two processes on the chosen bus; collect both sides."""
     bus = choose_bus(req.bus)
+    if bus == "isolated":
+        probe_namespace(namespace_prefix())
     work = req.workdir
     work.mkdir(parents=True, exist_ok=True)
     interface = "socketcan" if bus == "vcan0" else "udp_multicast"
@@ -393,7 +442,12 @@ def run_hil(req: HilRequest) -> HilRun:
                    sim_frame_ids=_sensor_frame_ids(req.sim_config), stop_daemon_at_s=req.stop_daemon_at_s,
                    stop_daemon_for_s=req.stop_daemon_for_s, daemon_frame_ids=_command_frame_ids(req.sim_config),
                    record_ids=_frame_ids(req.sim_config, req.record_frames), sample_every_s=req.sample_every_s)
-    status = launch(plan, isolated=bus == "isolated")
+    status = launch(plan, isolated=bus == "isolated",
+                    status_hint=f"{req.scenario}, {req.duration_s:g} s after a start-up of a few s, {bus}")
+    if not (work / "inner.json").exists():
+        who = "the namespace launcher (unshare) or the orchestrator" if bus == "isolated" else "the orchestrator"
+        raise HilError(f"the HIL run did not start: {who} exited with status {status} before writing its status "
+                       f"(its error is printed above); logs in {work}")
     inner = _read_json(work / "inner.json", "the inner orchestrator's status")
     summary = _read_json(work / "daemon_summary.json", "the daemon summary")
     sim_dir = work / ("sim_restart" if req.restart_sim_at_s is not None else "sim")
@@ -402,6 +456,27 @@ def run_hil(req: HilRequest) -> HilRun:
     if status != 0 and req.kill_sim_at_s is None:
         raise HilError(f"HIL run failed (exits {inner}); logs in {work}")
     return HilRun(metrics, summary, sim_dir / "groundtruth.npz", record_path, bus, work, daemon_record_path)
+
+
+@contextlib.contextmanager
+def work_directory(keep_in: Path | None, prefix: str = "savgs-hil-") -> Iterator[Path]:
+    """The directory of a run's files: ``keep_in`` when given (always kept), else a temporary one,
+    removed when the block ends or is interrupted and kept when it raises ``HilError`` (whose
+    message names it: the daemon's and the simulator's logs are there), unless still empty."""
+    if keep_in is not None:
+        yield Path(keep_in)
+        return
+    work = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        yield work
+    except HilError:
+        if not any(work.iterdir()):   # refused before anything was written: nothing to keep
+            work.rmdir()
+        raise
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    shutil.rmtree(work, ignore_errors=True)
 
 
 def _read_json(path: Path, what: str) -> dict[str, Any]:

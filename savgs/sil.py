@@ -27,8 +27,12 @@ from dbc.codec import Codec
 from dbc.contract import resolve_network
 from firmware_model.c_law import as_firmware
 from firmware_model.step import FirmwareController
+from savgs import progress
 from sim_bridge.full_car_node import FullCarNode
 from sim_bridge.node import SimNode
+
+PROGRESS_STEP_S = 0.5   # simulated seconds between progress updates
+SIL_BAR = "{desc}: {percentage:3.0f}% {n:.1f} of {total:.1f} s simulated [{elapsed} wall, {remaining} left]"
 
 
 @dataclass(frozen=True)
@@ -79,12 +83,16 @@ def run_sil(node: SimNode | FullCarNode, daemon_cfg: DaemonConfig, codec: Codec,
     period_s = 1.0 / daemon_cfg.rate_hz
     end_s = node.end_time_s
     to_ecu = to_sim = 0
+    progress_every = max(1, round(PROGRESS_STEP_S / period_s))
     with contextlib.ExitStack() as stack:
         sim_bus, ecu_bus = stack.enter_context(can.Bus(**options)), stack.enter_context(can.Bus(**options))
         other_bus = stack.enter_context(can.Bus(**options)) if third_node is not None else None
+        shown = stack.enter_context(progress.bar("SIL run", total=round(end_s, 3), bar_format=SIL_BAR))
         t0 = time.perf_counter()
         k = 0
         while (now_s := k * period_s) <= end_s:
+            if k % progress_every == 0 and k:
+                shown.update(progress_every * period_s)
             for sent in node.advance(now_s, _drain(sim_bus)):
                 frame = sent if sensor_fault is None else sensor_fault(sent)
                 if frame is None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from typing import Any
 
 from common.config import ConfigError, file_sha256
 from common.paths import resolve_portable
+from common.units import US_PER_S
 from daemon.corner import ControlLaw
 from daemon.firmware import check_firmware
 from daemon.main import DaemonConfig, ecu_codec, load_daemon_config, load_network, make_control_laws
@@ -33,7 +33,7 @@ from firmware_model.artifact import controller_config_hash, load_artifact
 from firmware_model.step import FirmwareController, load_firmware_params
 from firmware_model.vehicle import corner_design, load_vehicle
 from savgs.errors import UserError
-from savgs.hil import HilError, HilRequest, run_hil
+from savgs.hil import HilError, HilRequest, run_hil, work_directory
 from savgs.paths import (
     DEFAULT_ARTIFACT,
     DEFAULT_BUS_CONFIG,
@@ -242,11 +242,28 @@ def replay_lockstep(req: ReplayRequest, codec: Codec, law_wrapper: Callable[[Con
     if meta and isinstance(meta.get("daemon_summary"), dict):
         extra["daemon_summary_differences"] = summary_differences(result.ecu_summary, meta["daemon_summary"])
     extra["firmware"] = cfg.firmware
+    if meta is None:
+        extra["assumed_without_metadata"] = assumed_defaults(req, setup, consumption)
     report = {**result_json(result), **extra}
     wall_s = time.perf_counter() - started_s
     report.update(realtime_factor=result.duration_s / wall_s, wall_s=wall_s, lockstep_wall_s=result.wall_s,
                   lockstep_realtime_factor=result.realtime_factor)
     return report, result
+
+
+def assumed_defaults(req: ReplayRequest, setup: ReplaySetup, consumption: bool) -> dict[str, Any]:
+    """What a replay of a log without ``.meta.json`` assumed that the command line did not give:
+    ``cycle_latency_us`` (the HIL default: frames received that long before each command count for
+    its cycle), ``exo_angle_deg`` (decoded from the log's first command, quantised on the wire),
+    ``own_frames_received`` (the daemon reads its own frames back: udp_multicast)."""
+    assumed: dict[str, Any] = {}
+    if req.cycle_latency_s is None and not consumption:
+        assumed["cycle_latency_us"] = setup.cycle_latency_s * US_PER_S
+    if req.exo_angle_deg is None:
+        assumed["exo_angle_deg"] = setup.exo_angle_deg
+    if req.own_frames_received is None:
+        assumed["own_frames_received"] = setup.own_frames_received
+    return assumed
 
 
 def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], LockstepResult]:
@@ -256,22 +273,23 @@ def replay_realtime(req: ReplayRequest, codec: Codec) -> tuple[dict[str, Any], L
     meta = read_meta(log_path) or {}
     cfg = daemon_config(req)
     keep = req.out_dir is not None
-    work = Path(req.out_dir) if keep else Path(tempfile.mkdtemp(prefix="savgs-replay-"))
     template = (sys.executable, "-m", "savgs", "replay", str(log_path.resolve()), "--mode", "play",
                 "--bus-config", "{bus_yaml}")
     exo = exo_angle_deg(req, meta, log, codec, cfg)
-    hil_req = HilRequest(scenario=meta.get("scenario") or "replay", duration_s=log.duration_s + REALTIME_MARGIN_S,
-                         bus=req.bus, exo_angle_deg=exo, artifact_path=str(req.controller or DEFAULT_ARTIFACT),
-                         controller_config=str(req.controller_config or DEFAULT_CONTROLLER_CONFIG),
-                         vehicle_path=str(req.vehicle_config), corner=req.corner, sim_config=str(DEFAULT_SIM_CONFIG),
-                         daemon_config=str(req.daemon_config), bus_config=str(req.bus_config), workdir=work,
-                         record=True, sim_cmd_template=template, firmware=req.firmware)
     try:
-        run = run_hil(hil_req)
+        with work_directory(req.out_dir, prefix="savgs-replay-") as work:
+            hil_req = HilRequest(
+                scenario=meta.get("scenario") or "replay", duration_s=log.duration_s + REALTIME_MARGIN_S,
+                bus=req.bus, exo_angle_deg=exo, artifact_path=str(req.controller or DEFAULT_ARTIFACT),
+                controller_config=str(req.controller_config or DEFAULT_CONTROLLER_CONFIG),
+                vehicle_path=str(req.vehicle_config), corner=req.corner, sim_config=str(DEFAULT_SIM_CONFIG),
+                daemon_config=str(req.daemon_config), bus_config=str(req.bus_config), workdir=work,
+                record=True, sim_cmd_template=template, firmware=req.firmware)
+            run = run_hil(hil_req)
+            returned = run.record_path or work / HIL_RECORD_NAME
+            back = read_log(returned, codec)
     except HilError as exc:
         raise UserError(str(exc)) from None
-    returned = run.record_path or work / HIL_RECORD_NAME
-    back = read_log(returned, codec)
     setup = ReplaySetup(cfg.ecu, cfg.rate_hz, cfg.max_frames_per_cycle, exo,
                         own_frames_received=run.bus != "vcan0", tol=req.tol, resolve=req.evidence,
                         cycle_latency_s=HIL_CYCLE_LATENCY_S, window_s=req.window_s)
