@@ -90,6 +90,57 @@ timing:                         # daemon/timing.py
   status_max_us: 2550           # = DBC max of WakeLateP99_us / SensorToCmdP99_us
   trace_cycles: 0               # per-cycle trace of the first N cycles in the histogram file (bench); 0: off
 
+diagnostics:                    # UDS server (ISO 14229-1) over ISO-TP (ISO 15765-2): daemon/diagnostics/, README "Diagnostics"
+  enabled: true
+  # auto: a child process (own interpreter lock: the frames it filters never delay the loop), a thread on the
+  # in-process virtual bus (which a child cannot reach); thread | process force one.
+  host: auto
+  physical_request_id: 0x7E0    # tester -> ECU: the first ECU's physical request ID of ISO 15765-4 (OBD range)
+  physical_response_id: 0x7E8   # ECU -> tester: request ID + 8 (ISO 15765-4)
+  functional_request_id: 0x7DF  # tester -> all ECUs (ISO 15765-4 functional ID)
+  publish_period_cycles: 10     # the loop hands its state to the server every 10 cycles (10 ms at 1 kHz): a tester
+                                # polls at <= 10 Hz, and a calibration write waits at most this long for its cycle boundary
+  dtc_eval_period_s: 0.05       # DTC tests over the last snapshot pair (cumulative counters: no event is missed)
+  p2_server_ms: 50              # ISO 14229-2 default P2server
+  p2_star_server_ms: 5000       # ISO 14229-2 default P2*server (after a 0x78 response pending)
+  s3_server_s: 5.0              # ISO 14229-2 S3server: a non-default session ends 5 s after the last request
+  apply_timeout_s: 2.0          # a calibration write not applied by the loop within this time gets NRC 0x22
+  dtc_base: 0x5A00              # 2-byte DTC code base: chassis C1A00 (daemon/diagnostics/dtc.py numbering)
+  isotp:                        # can-isotp TransportLayer parameters
+    tx_padding: 0xCC            # classic CAN frames padded to 8 bytes (ISO 15765-4 requires DLC 8)
+    blocksize: 0                # flow control: the tester may send all consecutive frames without waiting
+    stmin: 0                    # no minimum separation between consecutive frames we receive
+  identification:
+    part_number: SAVGS-ECU-0001   # 0xF187 sparePartNumber
+    serial_number: HIL-0001       # 0xF18C ECUSerialNumber: per unit
+  dids:                         # ISO 14229-1 annex C numbers for identification, 0xFD00.. (vehicle manufacturer
+    part_number: 0xF187         # specific range) for the project's own
+    software_version: 0xF189
+    serial_number: 0xF18C
+    controller_sha256: 0xFD00
+    config_sha256: 0xFD01
+    ecu_state: 0xFD02
+    timing_p99: 0xFD03
+    fault_counters: 0xFD04
+    cal_exo_angle: 0xFD10
+    cal_safe_after_cycles: 0xFD11
+    cal_degraded_recover_cycles: 0xFD12
+    cal_recover_debounce_cycles: 0xFD13
+    cal_init_debounce_cycles: 0xFD14
+  security:                     # SecurityAccess level 1 guards every WriteDataByIdentifier
+    key_file: null              # hex secret; null: config/diagnostics_dev.key (development only: replace per unit)
+    seed_bytes: 4
+    key_bytes: 4                # key = HMAC-SHA256(secret, seed)[:4]
+    max_attempts: 3             # invalid keys in a row before the lockout
+    lockout_s: 10.0             # ISO 14229-1 requiredTimeDelay after the attempts are exceeded
+  calibration:
+    exo_angle_min_deg: 20.0     # the SL operating range, 20..160 deg (config/vehicle.yaml sl_range_deg)
+    exo_angle_max_deg: 160.0
+    max_debounce_cycles: 10000  # 10 s at 1 kHz: longer debounces would leave a fault unseen too long
+  store:                        # the ECU's non-volatile memory, written atomically (relative to the working directory)
+    dtc_memory: out/diagnostics/dtc_memory.json
+    calibration: out/diagnostics/calibration.json
+
 paths:                          # written atomically on exit
   timing_histogram: out/daemon_timing.json
   summary: out/daemon_summary.json

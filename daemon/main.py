@@ -60,6 +60,7 @@ from common.paths import config_file
 from common.rt import RealtimeConfig, RealtimeSetup, has_rt_priority, timer_slack_ns
 from common.signals import StopFlag, stop_on_signals
 from common.units import NS_PER_S, NS_PER_US, PERCENT, US_PER_S
+from daemon.diagnostics.config import DiagnosticsConfig
 from daemon.ecu import ControlLaw, EcuConfig, EcuCore, check_ecu_wiring
 from daemon.scheduler import Scheduler, SchedulerConfig, input_poll_s, make_waiter, sensor_period_start_s
 from daemon.timing import CycleTiming, TimingConfig
@@ -107,6 +108,7 @@ class DaemonConfig:
     timing: TimingConfig
     paths: PathsConfig
     network: str | None = None    # the wire contract (dbc/contract.py); None: the shipped config/network.yaml
+    diagnostics: DiagnosticsConfig | None = None   # the UDS server (daemon/diagnostics/); None: none
 
     @property
     def network_path(self) -> Path:
@@ -263,6 +265,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
+    diag = _start_diagnostics(config, core, timing, codec, network, bus_config, config_path, bus_config_path, log)
     recorder = _open_recorder(record_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop
@@ -276,6 +279,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         signals.close()
         if recorder is not None:
             recorder.close()
+        if diag is not None:
+            diag.stop()
         raise
     report.timer_slack_ns = timer_slack_ns()      # as the wait strategy left it
     poll_s = input_poll_s(config.scheduler, has_rt_priority(), report.warnings)
@@ -291,7 +296,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
         body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters, recorder,
                           config.scheduler.input_wait_periods / config.rate_hz, poll_s,
-                          None if phase_ns is None else phase_ns / NS_PER_S)
+                          None if phase_ns is None else phase_ns / NS_PER_S, None if diag is None else diag.tick)
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
@@ -312,6 +317,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         waiter.close()
         signals.close()
         rt.restore()
+        if diag is not None:
+            diag.stop()
         if bus is not None:
             bus.shutdown()
     summary = {
@@ -335,6 +342,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "ecu": core.summary(),
         "timing": timing.summary(),
         "timing_histogram": config.paths.timing_histogram,
+        "diagnostics": None if diag is None else diag.summary(),
     }
     if recorder is not None:
         exo_deg = config.ecu.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg
@@ -349,6 +357,27 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     return summary
 
 
+def _start_diagnostics(config: DaemonConfig, core: EcuCore, timing: CycleTiming, codec: Codec, network: Network,
+                       bus_config: BusConfig, config_path: str | Path, bus_config_path: str | Path,
+                       log: Callable[[str], None]) -> Any:
+    """The UDS server (daemon/diagnostics/host.py), started before the RT setup; None when off."""
+    if config.diagnostics is None or not config.diagnostics.enabled:
+        return None
+    from daemon.diagnostics.host import start_diagnostics
+
+    artifact = config.control_law.args.get("artifact")
+    handle = start_diagnostics(config.diagnostics, core=core, timing=timing, codec=codec, network=network,
+                               bus_config=bus_config, state_config=config.ecu.state,
+                               files={"daemon": config_path, "network": config.network_path,
+                                      "dbc": network.dbc_path, "bus": bus_config_path},
+                               artifacts={c.name: artifact if isinstance(artifact, str) else None
+                                          for c in network.corners},
+                               source=str(config_path))
+    for line in handle.startup_lines:
+        log(line)
+    return handle
+
+
 def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> None:
     try:
         bus.send(msg)
@@ -359,7 +388,7 @@ def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> N
 def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: int,
                counters: _LoopCounters, recorder: FrameRecorder | None = None,
                input_wait_s: float = 0.0, input_poll_s: float = 0.0,
-               phase_s: float | None = None) -> Callable[[], None]:
+               phase_s: float | None = None, after_cycle: Callable[[], None] | None = None) -> Callable[[], None]:
     """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle).
     With ``recorder``: the drained frames, then the produced ones, go to the log (not
     recording costs one ``is None`` test per cycle and per produced batch). With
@@ -369,7 +398,8 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     for the first ``input_poll_s`` of the wait and blocking on it after that. A frame of the
     previous period that arrived after its cycle (a late simulator) is used but does not end
     the wait: else every later cycle would find last period's frames queued and run one sample
-    behind."""
+    behind. ``after_cycle`` runs at the end of every cycle, after its frames went out (the
+    diagnostics' cycle boundary, daemon/diagnostics/link.py)."""
     frames: list[can.Message] = []
     recv, send, cycle, wall, clock = bus.recv, bus.send, core.cycle, time.time, time.monotonic
     drained = recorder.drained if recorder is not None else None
@@ -427,6 +457,8 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
                 timing.record_command(core.newest_input_timestamp_s, cmd_sent_s)
                 for i in n_inputs:
                     timing.record_input_age(i, int((now_s - inputs[i].timestamp_s) * ns))
+            if after_cycle is not None:   # the cycle boundary: diagnostics publish and apply (never raises)
+                after_cycle()
         except Exception:  # never out of the loop: SAFE, counted, zero speed
             counters.loop_faults += 1
             try:  # shutdown() forces SAFE and builds the zero-speed command

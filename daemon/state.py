@@ -113,6 +113,22 @@ class StateMachine:
         self.cycles_in_state[self.state] += 1
         return action
 
+    def configure(self, config: StateConfig) -> None:
+        """New debounce counts (a calibration write, applied between two cycles): the streaks
+        already counted carry on against the new limits."""
+        self._n_safe = config.safe_after_cycles
+        self._r_recover = config.degraded_recover_cycles
+        self._debounce = config.recover_debounce_cycles
+        self._init_debounce = config.init_debounce_cycles
+
+    def restart(self) -> None:
+        """Back to INIT, as at power-up (ECU re-initialisation, between two cycles): zero speed
+        until ``init_debounce_cycles`` valid cycles, then a controller reset."""
+        self.ok_streak = 0
+        self.degraded_cycles = 0
+        if self.state is not State.INIT:
+            self._enter(State.INIT)
+
     def force_safe(self, after_update: bool = True) -> None:
         """Hard fault in this cycle: SAFE now, the debounce restarts. ``after_update``: this
         cycle's ``update`` already ran (its cycle is then re-accounted to SAFE)."""
