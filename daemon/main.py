@@ -265,7 +265,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
                    exo_angle_deg=exo_angle_deg)
-    diag = _start_diagnostics(config, core, timing, codec, network, bus_config, config_path, bus_config_path, log)
+    diag = _start_diagnostics(config, core, timing, codec, network, bus_config, config_path, bus_config_path)
     recorder = _open_recorder(record_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop
@@ -284,7 +284,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         raise
     report.timer_slack_ns = timer_slack_ns()      # as the wait strategy left it
     poll_s = input_poll_s(config.scheduler, has_rt_priority(), report.warnings)
-    for line in report.lines():
+    for line in [*report.lines(), *(diag.startup_lines if diag is not None else ())]:
         log(line)
     bus: can.BusABC | None = None
     counters = _LoopCounters()
@@ -358,8 +358,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
 
 
 def _start_diagnostics(config: DaemonConfig, core: EcuCore, timing: CycleTiming, codec: Codec, network: Network,
-                       bus_config: BusConfig, config_path: str | Path, bus_config_path: str | Path,
-                       log: Callable[[str], None]) -> Any:
+                       bus_config: BusConfig, config_path: str | Path, bus_config_path: str | Path) -> Any:
     """The UDS server (daemon/diagnostics/host.py), started before the RT setup; None when off."""
     if config.diagnostics is None or not config.diagnostics.enabled:
         return None
@@ -373,8 +372,6 @@ def _start_diagnostics(config: DaemonConfig, core: EcuCore, timing: CycleTiming,
                                artifacts={c.name: artifact if isinstance(artifact, str) else None
                                           for c in network.corners},
                                source=str(config_path))
-    for line in handle.startup_lines:
-        log(line)
     return handle
 
 
