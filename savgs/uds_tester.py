@@ -31,7 +31,7 @@ from udsoncan.connections import PythonIsoTpConnection
 from common.atomic import write_text
 from daemon.diagnostics.config import DiagnosticsConfig
 from daemon.diagnostics.dids import FAULT_HEADER, FAULT_INPUT, SHA256_BYTES, STATE_CORNER, STATE_HEADER, TIMING
-from daemon.diagnostics.host import software_version
+from daemon.diagnostics.host import CAN_STD_MASK, software_version
 from daemon.diagnostics.security import compute_key, read_secret
 from daemon.main import load_daemon_config
 from dbc.bus import BusConfig, load_bus_config, open_bus
@@ -75,12 +75,13 @@ def did_lengths(diag: DiagnosticsConfig, n_corners: int, n_inputs: int) -> dict[
             d.cal_recover_debounce_cycles: CAL_BYTES, d.cal_init_debounce_cycles: CAL_BYTES}
 
 
-def client_config(diag: DiagnosticsConfig, n_corners: int, n_inputs: int, secret: bytes | None) -> dict[str, Any]:
+def client_config(diag: DiagnosticsConfig, n_corners: int, n_inputs: int, secret: bytes | None,
+                  p2_timeout_s: float = P2_TIMEOUT_S) -> dict[str, Any]:
     """udsoncan client config: every DID's codec, and the seed/key algorithm when ``secret`` is given."""
     config = dict(udsoncan.configs.default_client_config)
     config["data_identifiers"] = {did: RawCodec(n) for did, n in did_lengths(diag, n_corners, n_inputs).items()}
-    config["request_timeout"] = REQUEST_TIMEOUT_S
-    config["p2_timeout"] = P2_TIMEOUT_S
+    config["request_timeout"] = max(REQUEST_TIMEOUT_S, 2 * p2_timeout_s)
+    config["p2_timeout"] = p2_timeout_s
     config["use_server_timing"] = False
     if secret is not None:
         key_bytes = diag.security.key_bytes
@@ -90,15 +91,19 @@ def client_config(diag: DiagnosticsConfig, n_corners: int, n_inputs: int, secret
 
 @contextlib.contextmanager
 def tester(bus: can.BusABC, diag: DiagnosticsConfig, n_corners: int, n_inputs: int, *,
-           secret: bytes | None = None, functional: bool = False) -> Iterator[Client]:
-    """A connected udsoncan ``Client`` on ``bus`` (physical requests, or functional ones)."""
+           secret: bytes | None = None, functional: bool = False,
+           p2_timeout_s: float = P2_TIMEOUT_S) -> Iterator[Client]:
+    """A connected udsoncan ``Client`` on ``bus`` (physical requests, or functional ones). The bus
+    is set to pass only the ECU's response ID (in the kernel on SocketCAN): a tester's Python thread
+    need not see the control traffic."""
+    bus.set_filters([{"can_id": diag.physical_response_id, "can_mask": CAN_STD_MASK}])
     notifier = can.Notifier(bus, [], timeout=0.01)
     txid = diag.functional_request_id if functional else diag.physical_request_id
     stack = isotp.NotifierBasedCanStack(bus, notifier, address=isotp.Address(
         isotp.AddressingMode.Normal_11bits, txid=txid, rxid=diag.physical_response_id), params=dict(diag.isotp))
     conn = PythonIsoTpConnection(stack)
     try:
-        with Client(conn, config=client_config(diag, n_corners, n_inputs, secret)) as client:
+        with Client(conn, config=client_config(diag, n_corners, n_inputs, secret, p2_timeout_s)) as client:
             yield client
     finally:
         notifier.stop()

@@ -23,6 +23,7 @@ def uds_configs(workdir: Path, interface: str, **diagnostics: Any) -> tuple[Path
     data["realtime"] = {"sched_fifo_priority": 0, "cpu_affinity": [], "mlockall": False, "gc_freeze": False,
                         "gc_disable": False}
     data["scheduler"]["input_poll_us"] = 0.0
+    data["scheduler"]["input_wait_periods"] = 0.0    # the test's sensor node does not send every period
     for frame in data["ecu"]["inputs"].values():
         frame["timeout_periods"] = INPUT_TIMEOUT_PERIODS
     data["paths"] = {"timing_histogram": str(workdir / "timing.json"), "summary": str(workdir / "summary.json")}

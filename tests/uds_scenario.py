@@ -4,7 +4,7 @@ Used by tests/test_uds*.py on each bus: in-process on python-can's virtual bus (
 thread), and as a program (``python tests/uds_scenario.py BUS_YAML DAEMON_YAML WORKDIR OUT_JSON
 [--setup-lo]``) inside a lo-only network namespace (udp_multicast) or inside uml-vcan (vcan0),
 where the daemon is a ``savgs daemon`` process. A sensor node thread plays BODY_ACC, WHEEL_NODE
-and ACT_DRIVE at 1 kHz with plausible values and can hold BODY_ACC back (a sensor timeout);
+and ACT_DRIVE at 200 Hz with plausible values and can hold BODY_ACC back (a sensor timeout);
 an observer records the SlAngleCmd the ECU sends. Steps:
 
 1. wait for ACTIVE (ecu_state DID); read every DID; TesterPresent and ReadDataByIdentifier
@@ -40,26 +40,28 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from daemon.diagnostics import dids  # noqa: E402
+from daemon.diagnostics.host import CAN_STD_MASK  # noqa: E402
 from daemon.diagnostics.security import read_secret  # noqa: E402
 from dbc.bus import load_bus_config, open_bus  # noqa: E402
 from dbc.codec import load_codec  # noqa: E402
 from dbc.e2e import next_counter  # noqa: E402
 from savgs.uds_tester import UDS_ERRORS, load_tester_setup, tester  # noqa: E402
 
-PERIOD_S = 1e-3
+PERIOD_S = 5e-3             # the test config's inputs time out after 100 ms: 200 Hz keeps them valid at 1/5 the load
 GAP_S = 1.0                  # BODY_ACC silent this long: timeout (100 ms in the test config), DEGRADED, SAFE
-WAIT_S = 60.0                # for a state (a loaded VM, a daemon starting)
+WAIT_S = 120.0               # for a state (a loaded VM, a daemon starting on uml-vcan's one vCPU)
 CAL_EXO_DEG = 100.0          # a calibration inside 20..160 deg
 OUT_OF_RANGE_EXO_DEG = 170.0
 ACTIVE, SAFE = 1, 3
 UNKNOWN_DID = 0xFDEE
+P2_TIMEOUT_S = 10.0          # uml-vcan's one vCPU runs daemon, server, node and tester: answers take seconds
 EXTENDED = services.DiagnosticSessionControl.Session.extendedDiagnosticSession
 DEFAULT = services.DiagnosticSessionControl.Session.defaultSession
 SL_ANGLE_RAD = round(math.radians(90.0), 4)
 
 
 class SensorNode(threading.Thread):
-    """Plays the three input frames at 1 kHz; ``hold`` names frames not to send."""
+    """Plays the three input frames every ``PERIOD_S``; ``hold`` names frames not to send."""
 
     def __init__(self, bus: can.BusABC) -> None:
         super().__init__(daemon=True)
@@ -138,9 +140,10 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
     node_bus, tester_bus, func_bus, obs_bus = (open_bus(bus_config) for _ in range(4))
     node = SensorNode(node_bus)
     observer = AngleObserver()
+    for b in (node_bus, obs_bus):          # the node only sends; the observer reads the commands
+        b.set_filters([{"can_id": observer.cmd_id, "can_mask": CAN_STD_MASK}])
     obs_notifier = can.Notifier(obs_bus, [observer], timeout=0.01)
     daemon = start_daemon()
-    node.start()
     client: Any = None
 
     def state() -> int:
@@ -149,12 +152,15 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
 
     try:
         # one tester at a time listens on the response ID: the functional one first
-        with tester(func_bus, diag, n_corners, len(inputs), functional=True) as fclient:
+        with tester(func_bus, diag, n_corners, len(inputs), functional=True, p2_timeout_s=P2_TIMEOUT_S) as fclient:
+            t0 = time.monotonic()
             out["functional_tester_present"] = _wait(lambda: fclient.tester_present().positive)
+            out["server_up_s"] = time.monotonic() - t0
+            node.start()                     # after the daemon is up: one vCPU in uml-vcan
             # a single-frame response (a multi-frame one needs the tester's flow control on the physical
             # request ID, ISO 15765-4; can-isotp's functional tester sends it on the functional one)
             out["functional_exo_deg"] = dids.decode_exo_angle(fclient.read_data_by_identifier_first(d.cal_exo_angle))
-        with tester(tester_bus, diag, n_corners, len(inputs), secret=secret) as client:
+        with tester(tester_bus, diag, n_corners, len(inputs), secret=secret, p2_timeout_s=P2_TIMEOUT_S) as client:
 
             out["active_at_start"] = _wait(lambda: state() == ACTIVE)
             read = client.read_data_by_identifier([d.part_number, d.software_version, d.serial_number,
@@ -210,7 +216,7 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
         out["first_run"] = stop_daemon(daemon)
         observer.angle_rad = math.nan
         daemon = start_daemon()
-        with tester(tester_bus, diag, n_corners, len(inputs), secret=secret) as client:
+        with tester(tester_bus, diag, n_corners, len(inputs), secret=secret, p2_timeout_s=P2_TIMEOUT_S) as client:
             out["active_after_restart"] = _wait(lambda: state() == ACTIVE)
             out["exo_after_restart_deg"] = dids.decode_exo_angle(
                 client.read_data_by_identifier_first(d.cal_exo_angle))
@@ -226,7 +232,8 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
             out["dtcs_after_clear"] = {f"{x.id:06X}": x.status.get_byte_as_int() for x in dtcs}
     finally:
         node.stop.set()
-        node.join(2.0)
+        if node.is_alive():
+            node.join(2.0)
         obs_notifier.stop()
         out["second_run"] = stop_daemon(daemon)
         for b in (node_bus, tester_bus, func_bus, obs_bus):
