@@ -70,6 +70,8 @@ class HilPlan:
     restart_sim_at_s: float | None = None
     timeout_s: float = 300.0
     sim_frame_ids: list[int] = field(default_factory=list)
+    # More programs on the bus (a diagnostic tester): started after the daemon, ended with SIGTERM before it.
+    extra_cmds: list[list[str]] = field(default_factory=list)
 
 
 def vcan_up(channel: str = "vcan0") -> bool:
@@ -156,8 +158,9 @@ def run_plan(plan: HilPlan) -> int:
     if plan.setup_lo:
         _setup_lo()
     workdir = Path(plan.workdir)
-    logs = {name: open(workdir / f"{name}.log", "w") for name in ("daemon", "sim", "sim_restart")}  # noqa: SIM115
+    logs = {name: open(workdir / f"{name}.log", "w") for name in ("daemon", "sim", "sim_restart", "extra")}  # noqa: SIM115
     daemon = sim = None
+    extras: list[subprocess.Popen] = []
     recorder = notifier = bus = None
     first_frame: _FirstFrame | None = None
     status: dict[str, Any] = {"sim_exit": None, "daemon_exit": None, "sim_restart_exit": None}
@@ -169,6 +172,7 @@ def run_plan(plan: HilPlan) -> int:
             notifier = can.Notifier(bus, [recorder, first_frame])
             time.sleep(RECORDER_START_S)
         daemon = subprocess.Popen(plan.daemon_cmd, stdout=subprocess.DEVNULL, stderr=logs["daemon"])
+        extras.extend(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=logs["extra"]) for cmd in plan.extra_cmds)
         sim = subprocess.Popen(plan.sim_cmd, stdout=subprocess.DEVNULL, stderr=logs["sim"])
         t_start = time.monotonic()
         killed = restarted = False
@@ -187,10 +191,13 @@ def run_plan(plan: HilPlan) -> int:
             elif sim.poll() is not None and not (killed and restart_pending):
                 break
             time.sleep(POLL_S)
+        status["extra_exits"] = [reap(p, grace_s=STOP_GRACE_S) if p.poll() is None else p.returncode for p in extras]
         key = "sim_restart_exit" if restarted else "sim_exit"
         status[key] = sim.wait(timeout=STOP_GRACE_S) if sim.poll() is not None else reap(sim, grace_s=STOP_GRACE_S)
         status["daemon_exit"] = daemon.returncode if daemon.poll() is not None else reap(daemon, grace_s=STOP_GRACE_S)
     finally:
+        for p in extras:
+            reap(p, signal.SIGKILL, grace_s=STOP_GRACE_S)
         reap(sim, signal.SIGKILL, grace_s=STOP_GRACE_S)
         reap(daemon, signal.SIGKILL, grace_s=STOP_GRACE_S)
         if notifier is not None:
@@ -262,6 +269,8 @@ class HilRequest:
     # Another program in the simulator's place (fault injection, replay): "{bus_yaml}" in it is
     # replaced by the run's bus config.
     sim_cmd_template: tuple[str, ...] | None = None
+    # More programs on the bus ("{bus_yaml}" and "{daemon_yaml}" replaced by the run's configs).
+    extra_cmd_templates: tuple[tuple[str, ...], ...] = ()
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
@@ -288,6 +297,9 @@ def run_hil(req: HilRequest) -> HilRun:
                                           "controller_config": str(Path(req.controller_config).resolve())}
     daemon_data["paths"] = {"timing_histogram": str(work / "daemon_timing.json"),
                             "summary": str(work / "daemon_summary.json")}
+    if isinstance(daemon_data.get("diagnostics"), dict):   # the run's own ECU memory, not the user's
+        daemon_data["diagnostics"]["store"] = {"dtc_memory": str(work / "nvm" / "dtc_memory.json"),
+                                               "calibration": str(work / "nvm" / "calibration.json")}
     daemon_yaml = work / "daemon.yaml"
     write_text(daemon_yaml, yaml.safe_dump(daemon_data, sort_keys=False))
     daemon_cmd = _cli("daemon", "--daemon-config", str(daemon_yaml), "--bus-config", str(bus_yaml),
@@ -313,7 +325,9 @@ def run_hil(req: HilRequest) -> HilRun:
                    kill_sim_at_s=req.kill_sim_at_s,
                    restart_sim_cmd=sim_cmd("sim_restart") if req.restart_sim_at_s is not None else None,
                    restart_sim_at_s=req.restart_sim_at_s, timeout_s=req.duration_s * 3 + STARTUP_GRACE_S,
-                   sim_frame_ids=_sensor_frame_ids(req.sim_config))
+                   sim_frame_ids=_sensor_frame_ids(req.sim_config),
+                   extra_cmds=[[a.replace("{bus_yaml}", str(bus_yaml)).replace("{daemon_yaml}", str(daemon_yaml))
+                                for a in t] for t in req.extra_cmd_templates])
     status = launch(plan, isolated=bus == "isolated")
     inner = _read_json(work / "inner.json", "the inner orchestrator's status")
     summary = _read_json(work / "daemon_summary.json", "the daemon summary")

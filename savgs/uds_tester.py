@@ -6,16 +6,18 @@ daemon YAML the ECU reads: the request/response IDs, the DIDs and their exact pa
 (daemon/diagnostics/dids.py), and SecurityAccess's key (daemon/diagnostics/security.py).
 
 Poller: ``python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT_JSON`` reads the
-ECU state, timing and fault-counter DIDs at ``HZ`` for ``DURATION_S`` (absolute deadlines, the
-first request after the ECU answers once) and writes the request/response counts and the
-response times (JSON, atomic).
+ECU state, timing and fault-counter DIDs in one request at ``HZ`` for at most ``DURATION_S`` or
+until SIGTERM (absolute deadlines, the first request after the ECU answered a TesterPresent) and
+writes the request/response counts and the response times (JSON, atomic).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import signal
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -118,8 +120,11 @@ def load_tester_setup(daemon_yaml: str | Path) -> tuple[DiagnosticsConfig, int, 
     return config.diagnostics, len(network.corners), network.input_frames
 
 
-def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: float) -> dict[str, Any]:
-    """Poll the state, timing and fault DIDs at ``hz`` (module docstring); returns the counts."""
+def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: float,
+         stop: threading.Event | None = None) -> dict[str, Any]:
+    """Poll the state, timing and fault DIDs at ``hz`` for ``duration_s`` or until ``stop`` is set
+    (module docstring); returns the counts."""
+    stop = stop or threading.Event()
     diag, n_corners, inputs = load_tester_setup(daemon_yaml)
     d = diag.dids
     poll_dids = [d.ecu_state, d.timing_p99, d.fault_counters]
@@ -129,6 +134,8 @@ def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: 
     try:
         with tester(bus, diag, n_corners, len(inputs), secret=read_secret(diag.security.key_path)) as client:
             for _ in range(CONNECT_TRIES):          # the daemon may still be starting
+                if stop.is_set():
+                    break
                 try:
                     client.tester_present()
                     break
@@ -137,7 +144,7 @@ def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: 
             period = 1.0 / hz
             start = time.monotonic()
             k = 0
-            while (now := time.monotonic()) - start < duration_s:
+            while time.monotonic() - start < duration_s and not stop.is_set():
                 t0 = time.perf_counter()
                 try:
                     client.read_data_by_identifier(poll_dids)
@@ -147,8 +154,7 @@ def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: 
                 k += 1
                 delay = start + k * period - time.monotonic()
                 if delay > 0:
-                    time.sleep(delay)
-                del now
+                    stop.wait(delay)
     finally:
         bus.shutdown()
     times.sort()
@@ -163,7 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT_JSON", file=sys.stderr)
         return 2
     _, daemon_yaml, bus_yaml, hz, duration, out = args
-    result = poll(daemon_yaml, load_bus_config(bus_yaml), float(hz), float(duration))
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())      # the HIL orchestrator ends us before the daemon
+    result = poll(daemon_yaml, load_bus_config(bus_yaml), float(hz), float(duration), stop)
     write_text(out, json.dumps(result, indent=1) + "\n")
     return 0
 

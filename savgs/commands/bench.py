@@ -55,6 +55,9 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--daemon-config", default=str(DEFAULT_DAEMON_CONFIG), metavar="PATH", help="daemon YAML")
     t.add_argument("--sim-config", default=str(DEFAULT_SIM_CONFIG), metavar="PATH", help="simulator node YAML")
     t.add_argument("--bus-config", default=str(DEFAULT_BUS_CONFIG), metavar="PATH", help="bus YAML")
+    t.add_argument("--uds-poll-hz", type=float, default=None, metavar="HZ",
+                   help="also run the HIL loop with a UDS tester polling ReadDataByIdentifier at HZ, right after "
+                        "the run without it; the report's uds_poll compares the two")
     t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     t.add_argument("--json", action="store_true", help="one JSON object on stdout")
     t.set_defaults(func=run)
@@ -79,6 +82,12 @@ def print_table(r: dict[str, Any]) -> None:
     for name, v in r["acceptance"].items():
         print(f"  {name:26s} {v['value']:10.1f}  limit {v['limit']:10.1f} ({v['what']}): "
               f"{'PASS' if v['pass'] else 'FAIL'}")
+    uds = r.get("uds_poll")
+    if uds:
+        print(f"with a UDS tester at {uds['poll_hz']:g} Hz ({uds['tester']['responses']} responses, "
+              f"{uds['tester']['errors']} errors): wake late p99 {uds['wake_late_us']['p99']:.0f} us "
+              f"(x{uds['ratio_wake_late_p99']:.3f}), sensor-to-command p99 {uds['sensor_to_command_us']['p99']:.0f} us "
+              f"(x{uds['ratio_sensor_to_command_p99']:.3f})")
     print(f"bench wall time {r['bench']['wall_s']:.0f} s; files in {r['bench']['files_dir']}/..")
 
 
@@ -86,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     req = BenchRequest(rate_hz=args.rate_hz, duration_s=args.duration, load=args.load, out_dir=Path(args.out),
                        wait=args.wait, rt_priority=args.rt_priority, phase_us=args.phase_us,
                        free_running=args.free_running, bus=args.bus, daemon_config=Path(args.daemon_config),
-                       sim_config=Path(args.sim_config), bus_config=Path(args.bus_config), plots=not args.no_plots)
+                       sim_config=Path(args.sim_config), bus_config=Path(args.bus_config), plots=not args.no_plots,
+                       uds_poll_hz=args.uds_poll_hz)
     try:
         report = run_bench(req)
     except BenchError as exc:

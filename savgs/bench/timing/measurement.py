@@ -1,8 +1,11 @@
 """One ``savgs bench timing`` run: cyclictest, then the daemon and the simulator, back to back.
 
-One job: run the two measurements in order and write the report, histograms and plots. Order:
+One job: run the measurements in order and write the report, histograms and plots. Order:
 **sequential**: cyclictest first, then the HIL loop (``savgs.hil.run_hil``: daemon and simulator
-as two processes on the isolated bus, random road A whose length is the duration). Run
+as two processes on the isolated bus, random road A whose length is the duration), and with
+``--uds-poll-hz`` the same HIL run once more with a UDS tester (``savgs.uds_tester poll``, a third
+process on the bus) reading ReadDataByIdentifier at that rate: ``uds_poll`` in the report gives
+its wake-up and sensor-to-command figures and their p99 ratios to the run without it. Run
 concurrently, cyclictest (SCHED_FIFO 80 on the daemon's CPU) and the daemon (SCHED_FIFO 80 on the
 same CPU) would delay each other's wake-ups: the figures would measure their interference, not the
 kernel and not the daemon. Back to back, both see the same machine within ~2 minutes, which is
@@ -16,8 +19,10 @@ directory, the ground truth (tens of MB) is not.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -60,6 +65,55 @@ def _hil_request(req: BenchRequest, files: RateFiles, workdir: Path) -> HilReque
                       bus_config=str(req.bus_config), workdir=workdir)
 
 
+UDS_TESTER_FILE = "uds_tester.json"
+UDS_POLL_MAX_S_PER_RUN_S = 3.0      # the tester's own limit; the orchestrator ends it with the simulator
+
+
+def _run_hil(hil_req: HilRequest, workdir: Path, out: Path, tag: str) -> tuple[Any, dict[str, Any]]:
+    """One HIL run; its daemon timing histograms, tester result and logs copied to ``out`` (the caller
+    removes ``workdir``)."""
+    try:
+        hil = run_hil(hil_req)
+        daemon_timing = json.loads((workdir / DAEMON_TIMING_FILE).read_text())
+        shutil.copyfile(workdir / DAEMON_TIMING_FILE, out / f"daemon_timing_{tag}.json")
+        tester = workdir / UDS_TESTER_FILE
+        if tester.exists():
+            shutil.copyfile(tester, out / f"uds_tester_{tag}.json")
+    except HilError as exc:
+        raise BenchError(f"{exc} (logs copied to {out})".replace(f"logs in {workdir}", "")) from None
+    finally:   # the logs are kept, the ground truth (tens of MB) is not
+        for name in ("daemon.log", "sim.log", "extra.log"):
+            if (workdir / name).exists():
+                shutil.copyfile(workdir / name, out / f"{name.removesuffix('.log')}_{tag}.log")
+    return hil, daemon_timing
+
+
+def _uds_poll(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_timing: dict[str, Any]) -> dict[str, Any]:
+    """The HIL run again with a UDS tester polling at ``req.uds_poll_hz``; figures against the run without it."""
+    workdir = Path(tempfile.mkdtemp(prefix="savgs-bench-uds-"))
+    hil_req = dataclasses.replace(_hil_request(req, files, workdir), extra_cmd_templates=((
+        sys.executable, "-m", "savgs.uds_tester", "poll", "{daemon_yaml}", "{bus_yaml}", repr(req.uds_poll_hz),
+        repr(UDS_POLL_MAX_S_PER_RUN_S * req.duration_s), str(workdir / UDS_TESTER_FILE)),))
+    try:
+        _, timing = _run_hil(hil_req, workdir, out, f"{tag}_uds")
+        tester = json.loads((workdir / UDS_TESTER_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        raise BenchError(f"the UDS tester left no result ({exc}); its log: {out}/extra_{tag}_uds.log") from None
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+    figures = {}
+    for key in ("wake_late_us", "sensor_to_command_us"):
+        with_tester = _daemon_hist(timing, key)
+        without = _daemon_hist(base_timing, key)
+        figures[key] = {"p50": with_tester.percentile_us(0.5), "p99": with_tester.percentile_us(P99),
+                        "max": with_tester.max_ns / 1e3}
+        base_p99 = without.percentile_us(P99)
+        ratio = with_tester.percentile_us(P99) / base_p99 if base_p99 else None
+        figures[f"ratio_{key.removesuffix('_us')}_p99"] = ratio
+        figures[f"baseline_{key}_p99"] = base_p99
+    return {"poll_hz": req.uds_poll_hz, "tester": tester, **figures}
+
+
 def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
     """The whole bench (module docstring); returns the report (also written to the out dir)."""
     t_start = time.monotonic()
@@ -78,24 +132,24 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
     raw = out / f"{CYCLICTEST_FILE.removesuffix('.txt')}_{rate_tag}.txt"
     workdir = Path(tempfile.mkdtemp(prefix="savgs-bench-hil-"))
     hil_req = _hil_request(req, files, workdir)
-    busy_s = 2 * req.duration_s + TRACE_EXTRA_S + CYCLICTEST_GRACE_S
+    runs = 3 if req.uds_poll_hz is not None else 2      # cyclictest, HIL (, HIL with the UDS tester)
+    busy_s = runs * req.duration_s + (runs - 1) * TRACE_EXTRA_S + CYCLICTEST_GRACE_S
     with sigterm_as_interrupt(), cpu_load(req.load, busy_s, log) as n_load, pm_qos_zero_latency() as qos:
         log(f"cyclictest {' '.join(ct_cmd[1:])}")
         ct, ct_cpu = run_cyclictest(ct_cmd, req.duration_s, raw)
         log(f"cyclictest p99 {ct.histogram.percentile_us(P99):.0f} us, max {ct.max_us} us; "
             f"HIL {SCENARIO} {req.duration_s:g} s on the {req.bus} bus")
         try:
-            hil = run_hil(hil_req)
-            daemon_timing = json.loads((workdir / DAEMON_TIMING_FILE).read_text())
-            shutil.copyfile(workdir / DAEMON_TIMING_FILE, out / f"daemon_timing_{rate_tag}.json")
-        except HilError as exc:
-            raise BenchError(f"{exc} (logs copied to {out})".replace(f"logs in {workdir}", "")) from None
-        finally:   # the logs are kept, the ground truth (tens of MB) is not
-            for name in ("daemon.log", "sim.log"):
-                if (workdir / name).exists():
-                    shutil.copyfile(workdir / name, out / f"{name.removesuffix('.log')}_{rate_tag}.log")
+            hil, daemon_timing = _run_hil(hil_req, workdir, out, rate_tag)
+        finally:
             shutil.rmtree(workdir, ignore_errors=True)
+        uds = None
+        if req.uds_poll_hz is not None:
+            log(f"HIL {SCENARIO} {req.duration_s:g} s again, with a UDS tester polling at {req.uds_poll_hz:g} Hz")
+            uds = _uds_poll(req, files, out, rate_tag, daemon_timing)
     report = build_report(req, plan, files, ct_cmd, ct, ct_cpu, hil, daemon_timing, n_load, qos)
+    if uds is not None:
+        report["uds_poll"] = uds
     miss_threshold_us = plan.daemon.timing.miss_threshold_us
     if req.plots:
         from savgs.bench.timing.plots import latency_over_time, lateness_histograms

@@ -80,6 +80,7 @@ class BenchRequest:
     vehicle: Path = DEFAULT_VEHICLE_CONFIG
     artifact: Path | None = None          # a current controller artifact at rate_hz; None: found/synthesised
     plots: bool = True
+    uds_poll_hz: float | None = None      # also a HIL run with a UDS tester polling ReadDataByIdentifier at this rate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,6 +116,8 @@ def preflight(req: BenchRequest) -> Plan:
         raise BenchError(f"--rate-hz must be a finite number > 0, got {req.rate_hz}")
     if not (math.isfinite(req.duration_s) and req.duration_s > 0):
         raise BenchError(f"--duration must be a finite number > 0 s, got {req.duration_s}")
+    if req.uds_poll_hz is not None and not (math.isfinite(req.uds_poll_hz) and req.uds_poll_hz > 0):
+        raise BenchError(f"--uds-poll-hz must be a finite number > 0, got {req.uds_poll_hz}")
     data = yaml.safe_load(Path(req.daemon_config).read_text())
     sched = data.setdefault("scheduler", {})
     if req.wait is not None:
