@@ -371,7 +371,7 @@ def _start_diagnostics(config: DaemonConfig, core: EcuCore, timing: CycleTiming,
                                       "dbc": network.dbc_path, "bus": bus_config_path},
                                artifacts={c.name: artifact if isinstance(artifact, str) else None
                                           for c in network.corners},
-                               source=str(config_path))
+                               source=str(config_path), loop_cpus=config.realtime.cpu_affinity)
     return handle
 
 

@@ -8,13 +8,15 @@ daemon YAML the ECU reads: the request/response IDs, the DIDs and their exact pa
 Poller: ``python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT_JSON`` reads the
 ECU state, timing and fault-counter DIDs in one request at ``HZ`` for at most ``DURATION_S`` or
 until SIGTERM (absolute deadlines, the first request after the ECU answered a TesterPresent) and
-writes the request/response counts and the response times (JSON, atomic).
+writes the request/response counts and the response times (JSON, atomic); CPUS (e.g. ``0``) pins
+the tester.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import signal
 import sys
 import threading
@@ -165,10 +167,13 @@ def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: 
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 6 or args[0] != "poll":
-        print("usage: python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT_JSON", file=sys.stderr)
+    if len(args) not in (6, 7) or args[0] != "poll":
+        print("usage: python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT_JSON [CPUS]",
+              file=sys.stderr)
         return 2
-    _, daemon_yaml, bus_yaml, hz, duration, out = args
+    _, daemon_yaml, bus_yaml, hz, duration, out = args[:6]
+    if len(args) == 7:             # e.g. "0": away from the daemon's CPU, as a separate tester device would be
+        os.sched_setaffinity(0, {int(c) for c in args[6].split(",")})
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())      # the HIL orchestrator ends us before the daemon
     result = poll(daemon_yaml, load_bus_config(bus_yaml), float(hz), float(duration), stop)

@@ -35,6 +35,7 @@ def check_scenario(out: dict[str, Any]) -> None:
     assert out["safe_after_gap"] and out["active_after_gap"]
     after, before = out["faults_after"]["inputs"]["BODY_ACC"], out["faults_before"]["inputs"]["BODY_ACC"]
     assert after["timeouts"] > before["timeouts"]
+    assert out["test_failed_cleared"]
     status = out["dtcs_after_gap"][BODY_ACC_TIMEOUT_DTC]
     assert status & 0x2E == 0x2E and not status & 0x01, f"status 0x{status:02X}"
     # calibration

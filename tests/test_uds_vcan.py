@@ -21,6 +21,7 @@ pytestmark = pytest.mark.vcan
 SCENARIO = Path(__file__).resolve().parent / "uds_scenario.py"
 RUN_TIMEOUT_S = 600
 ISOTP_RX_TIMEOUT_MS = 10000
+GUEST_RATE_HZ = 100.0
 VCAN_TXQUEUELEN_MIN = 100
 
 
@@ -33,8 +34,9 @@ def _txqueuelen(n: int) -> int:
 
 def test_uds_scenario_on_vcan0(tmp_path: Path) -> None:
     assert _txqueuelen(load_bus_config(CONFIG / "bus.yaml").vcan_txqueuelen) >= VCAN_TXQUEUELEN_MIN
-    # the guest's one vCPU runs everything: ISO-TP may wait seconds for a frame
-    daemon_yaml, bus_yaml = uds_configs(tmp_path, "socketcan", isotp={
+    # the guest's one vCPU runs everything (UML makes every syscall expensive): the contract at 100 Hz,
+    # and ISO-TP may wait seconds for a frame
+    daemon_yaml, bus_yaml = uds_configs(tmp_path, "socketcan", rate_hz=GUEST_RATE_HZ, isotp={
         "tx_padding": 0xCC, "blocksize": 0, "stmin": 0, "rx_flowcontrol_timeout": ISOTP_RX_TIMEOUT_MS,
         "rx_consecutive_frame_timeout": ISOTP_RX_TIMEOUT_MS})
     out_json = tmp_path / "scenario.json"

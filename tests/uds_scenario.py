@@ -48,7 +48,7 @@ from dbc.e2e import next_counter  # noqa: E402
 from savgs.uds_tester import UDS_ERRORS, load_tester_setup, tester  # noqa: E402
 
 PERIOD_S = 5e-3             # the test config's inputs time out after 100 ms: 200 Hz keeps them valid at 1/5 the load
-GAP_S = 1.0                  # BODY_ACC silent this long: timeout (100 ms in the test config), DEGRADED, SAFE
+GAP_S = 1.5                  # BODY_ACC silent this long: timeout (0.3 s in the test config), DEGRADED, SAFE
 WAIT_S = 120.0               # for a state (a loaded VM, a daemon starting on uml-vcan's one vCPU)
 CAL_EXO_DEG = 100.0          # a calibration inside 20..160 deg
 OUT_OF_RANGE_EXO_DEG = 170.0
@@ -183,7 +183,9 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
             time.sleep(GAP_S)
             node.hold.clear()
             out["active_after_gap"] = _wait(lambda: state() == ACTIVE)
-            time.sleep(3 * diag.dtc_eval_period_s + 0.1)
+            # testFailed clears at the first DTC test window without the fault (a loaded VM may bring a
+            # spurious timeout of its own: wait for a clean window)
+            out["test_failed_cleared"] = _wait(lambda: not client.get_dtc_by_status_mask(0x01).service_data.dtcs)
             dtcs = client.get_dtc_by_status_mask(0xFF).service_data.dtcs
             out["dtcs_after_gap"] = {f"{x.id:06X}": x.status.get_byte_as_int() for x in dtcs}
             out["faults_after"] = dids.decode_fault_counters(client.read_data_by_identifier_first(d.fault_counters),
@@ -217,6 +219,10 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
         observer.angle_rad = math.nan
         daemon = start_daemon()
         with tester(tester_bus, diag, n_corners, len(inputs), secret=secret, p2_timeout_s=P2_TIMEOUT_S) as client:
+            # the stored DTCs as soon as the server answers: before a stall of this loaded VM could fail a test
+            out["restart_answered"] = _wait(lambda: client.tester_present().positive)
+            dtcs = client.get_dtc_by_status_mask(0xFF).service_data.dtcs
+            out["dtcs_after_restart"] = {f"{x.id:06X}": x.status.get_byte_as_int() for x in dtcs}
             out["active_after_restart"] = _wait(lambda: state() == ACTIVE)
             out["exo_after_restart_deg"] = dids.decode_exo_angle(
                 client.read_data_by_identifier_first(d.cal_exo_angle))
@@ -224,8 +230,6 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
                 client.read_data_by_identifier_first(d.cal_recover_debounce_cycles))
             time.sleep(0.1)
             out["angle_on_wire_after_restart_deg"] = math.degrees(observer.angle_rad)
-            dtcs = client.get_dtc_by_status_mask(0xFF).service_data.dtcs
-            out["dtcs_after_restart"] = {f"{x.id:06X}": x.status.get_byte_as_int() for x in dtcs}
             out["clear_ok"] = client.clear_dtc(0xFFFFFF).positive
             out["clear_unknown_group_nrc"] = _nrc(lambda: client.clear_dtc(0x123456))
             dtcs = client.get_dtc_by_status_mask(0xFF).service_data.dtcs

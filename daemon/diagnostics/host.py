@@ -14,7 +14,8 @@ filters on SocketCAN, python-can's filter elsewhere).
 
 Host (``diagnostics.host``): ``process`` forks a child before the loop's RT setup (so it has
 none: normal priority, not pinned, not memory-locked) that shares only the region; it has its own
-interpreter lock, so the frames it receives and filters never delay the loop. ``thread`` runs
+interpreter lock, so the frames it receives and filters never delay the loop, and it is pinned to
+the CPUs the loop is not pinned to. ``thread`` runs
 it in a thread of the daemon (started before the RT setup, so at normal priority). ``auto`` is
 ``process`` except on python-can's in-process ``virtual`` bus, which a child process cannot reach.
 """
@@ -25,6 +26,7 @@ import contextlib
 import ctypes
 import math
 import multiprocessing
+import os
 import signal
 import threading
 from collections.abc import Mapping
@@ -138,9 +140,18 @@ def serve(server: UdsServer, transport: Transport, stop: threading.Event | Any) 
         bus.shutdown()
 
 
-def _child(server: UdsServer, transport: Transport, stop: Any) -> None:
+def other_cpus(loop_cpus: tuple[int, ...]) -> set[int]:
+    """The CPUs this process may use that the loop is not pinned to (all of them if none is left)."""
+    allowed = os.sched_getaffinity(0)
+    rest = allowed - set(loop_cpus)
+    return rest or allowed
+
+
+def _child(server: UdsServer, transport: Transport, stop: Any, cpus: set[int]) -> None:
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    with contextlib.suppress(OSError):
+        os.sched_setaffinity(0, cpus)                       # off the loop's CPU
     signal.signal(signal.SIGINT, signal.SIG_IGN)              # the daemon stops us on its own stop
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     serve(server, transport, stop)
@@ -174,8 +185,9 @@ class DiagnosticsHandle:
 def start_diagnostics(config: DiagnosticsConfig, *, core: EcuCore, timing: CycleTiming, codec: Codec,
                       network: Network, bus_config: BusConfig, state_config: StateConfig,
                       files: Mapping[str, str | Path | None], artifacts: Mapping[str, str | None],
-                      source: str) -> DiagnosticsHandle:
-    """Build and start the server; apply the persisted calibration to ``core`` first."""
+                      source: str, loop_cpus: tuple[int, ...] = ()) -> DiagnosticsHandle:
+    """Build and start the server; apply the persisted calibration to ``core`` first. A child
+    process is pinned to the CPUs the loop (``loop_cpus``, realtime.cpu_affinity) does not use."""
     used = {spec.frame_id: name for name, spec in codec.frames.items()}
     check_ids_free(config, used, source)
     params = _isotp_params(config, source)
@@ -211,7 +223,8 @@ def start_diagnostics(config: DiagnosticsConfig, *, core: EcuCore, timing: Cycle
     if mode == "process":
         ctx = multiprocessing.get_context("fork")
         stop = ctx.Event()
-        runner = ctx.Process(target=_child, args=(server, transport, stop), name="savgs-uds", daemon=True)
+        runner = ctx.Process(target=_child, args=(server, transport, stop, other_cpus(loop_cpus)), name="savgs-uds",
+                             daemon=True)
     else:
         stop = threading.Event()
         runner = threading.Thread(target=serve, args=(server, transport, stop), name="savgs-uds", daemon=True)

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from common.atomic import write_text
+from daemon.diagnostics.host import other_cpus
 from daemon.timing import P99
 from dbc.busload import LOAD_LIMIT
 from savgs.bench.timing.baseline import CYCLICTEST_GRACE_S, cyclictest_command, ensure_cyclictest, run_cyclictest
@@ -88,12 +89,15 @@ def _run_hil(hil_req: HilRequest, workdir: Path, out: Path, tag: str) -> tuple[A
     return hil, daemon_timing
 
 
-def _uds_poll(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_timing: dict[str, Any]) -> dict[str, Any]:
-    """The HIL run again with a UDS tester polling at ``req.uds_poll_hz``; figures against the run without it."""
+def _uds_poll(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_timing: dict[str, Any],
+              cpus: tuple[int, ...]) -> dict[str, Any]:
+    """The HIL run again with a UDS tester polling at ``req.uds_poll_hz`` (pinned off the daemon's
+    ``cpus``, as a separate tester device would be); figures against the run without it."""
     workdir = Path(tempfile.mkdtemp(prefix="savgs-bench-uds-"))
     hil_req = dataclasses.replace(_hil_request(req, files, workdir), extra_cmd_templates=((
         sys.executable, "-m", "savgs.uds_tester", "poll", "{daemon_yaml}", "{bus_yaml}", repr(req.uds_poll_hz),
-        repr(UDS_POLL_MAX_S_PER_RUN_S * req.duration_s), str(workdir / UDS_TESTER_FILE)),))
+        repr(UDS_POLL_MAX_S_PER_RUN_S * req.duration_s), str(workdir / UDS_TESTER_FILE),
+        ",".join(str(c) for c in sorted(other_cpus(cpus)))),))
     try:
         _, timing = _run_hil(hil_req, workdir, out, f"{tag}_uds")
         tester = json.loads((workdir / UDS_TESTER_FILE).read_text())
@@ -146,7 +150,7 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
         uds = None
         if req.uds_poll_hz is not None:
             log(f"HIL {SCENARIO} {req.duration_s:g} s again, with a UDS tester polling at {req.uds_poll_hz:g} Hz")
-            uds = _uds_poll(req, files, out, rate_tag, daemon_timing)
+            uds = _uds_poll(req, files, out, rate_tag, daemon_timing, plan.cpus)
     report = build_report(req, plan, files, ct_cmd, ct, ct_cpu, hil, daemon_timing, n_load, qos)
     if uds is not None:
         report["uds_poll"] = uds
