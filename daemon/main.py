@@ -68,6 +68,7 @@ from common.rt import RealtimeConfig, RealtimeSetup, has_rt_priority, timer_slac
 from common.sdnotify import NotifyError
 from common.signals import StopFlag, stop_on_signals
 from common.units import NS_PER_S, NS_PER_US, PERCENT, US_PER_S
+from daemon.diagnostics.config import DiagnosticsConfig
 from daemon.ecu import ControlLaw, EcuConfig, EcuCore, check_ecu_wiring
 from daemon.firmware import Firmware, firmware_codec, law_factory
 from daemon.scheduler import Scheduler, SchedulerConfig, input_poll_s, make_waiter, sensor_period_start_s
@@ -127,6 +128,7 @@ class DaemonConfig:
     network: str | None = None    # the wire contract (dbc/contract.py); None: the shipped config/network.yaml
     service: ServiceConfig = field(default_factory=ServiceConfig)   # under systemd (daemon/service.py)
     firmware: Firmware = "python"  # the build the ECU runs (daemon/firmware.py): python | c
+    diagnostics: DiagnosticsConfig | None = None   # the UDS server (daemon/diagnostics/); None: none
 
     @property
     def network_path(self) -> Path:
@@ -305,6 +307,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         ids = {c.name: {codec.frame(f).frame_id for f in c.input_frames} for c in network.corners}
         timing.track_corners({name: [i for i, st in enumerate(core.validity.inputs) if st.frame_id in fids]
                               for name, fids in ids.items()})
+    diag = _start_diagnostics(config, core, timing, codec, network, bus_config, config_path, bus_config_path)
     recorder = _open_recorder(record_path, dbc_path) if record_path is not None else None
     stop = stop or StopFlag()
     signals = contextlib.ExitStack()   # from here on a SIGTERM is a clean stop
@@ -319,10 +322,12 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         service.close()
         if recorder is not None:
             recorder.close()
+        if diag is not None:
+            diag.stop()
         raise
     report.timer_slack_ns = timer_slack_ns()      # as the wait strategy left it
     poll_s = input_poll_s(config.scheduler, has_rt_priority(), report.warnings)
-    for line in report.lines():
+    for line in [*report.lines(), *(diag.startup_lines if diag is not None else ())]:
         log(line)
     bus: can.BusABC | None = None
     counters = _LoopCounters()
@@ -334,7 +339,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         end_ns = None if duration_s is None else start_ns + round(duration_s * NS_PER_S)
         body = _make_body(core, timing, bus, config.max_frames_per_cycle, counters, recorder,
                           config.scheduler.input_wait_periods / config.rate_hz, poll_s,
-                          None if phase_ns is None else phase_ns / NS_PER_S)
+                          None if phase_ns is None else phase_ns / NS_PER_S, None if diag is None else diag.tick)
         scheduler = Scheduler(period_ns, waiter, timing)
         first_ns = None if phase_ns is None else grid_deadline_ns(time.monotonic_ns(), realtime_offset_ns(),
                                                                     period_ns, phase_ns)
@@ -357,6 +362,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         waiter.close()
         signals.close()
         rt.restore()
+        if diag is not None:
+            diag.stop()
         if bus is not None:
             bus.shutdown()
     summary = {
@@ -382,6 +389,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         "timing": timing.summary(),
         "timing_histogram": config.paths.timing_histogram,
         "service": service.summary(),
+        "diagnostics": None if diag is None else diag.summary(),
     }
     if recorder is not None:
         exo_deg = config.ecu.command.exo_angle_deg if exo_angle_deg is None else exo_angle_deg
@@ -396,6 +404,24 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     return summary
 
 
+def _start_diagnostics(config: DaemonConfig, core: EcuCore, timing: CycleTiming, codec: Codec, network: Network,
+                       bus_config: BusConfig, config_path: str | Path, bus_config_path: str | Path) -> Any:
+    """The UDS server (daemon/diagnostics/host.py), started before the RT setup; None when off."""
+    if config.diagnostics is None or not config.diagnostics.enabled:
+        return None
+    from daemon.diagnostics.host import start_diagnostics
+
+    artifact = config.control_law.args.get("artifact")
+    handle = start_diagnostics(config.diagnostics, core=core, timing=timing, codec=codec, network=network,
+                               bus_config=bus_config, state_config=config.ecu.state,
+                               files={"daemon": config_path, "network": config.network_path,
+                                      "dbc": network.dbc_path, "bus": bus_config_path},
+                               artifacts={c.name: artifact if isinstance(artifact, str) else None
+                                          for c in network.corners},
+                               source=str(config_path), loop_cpus=config.realtime.cpu_affinity)
+    return handle
+
+
 def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> None:
     try:
         bus.send(msg)
@@ -406,7 +432,7 @@ def _send_quiet(bus: can.BusABC, msg: can.Message, counters: _LoopCounters) -> N
 def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: int,
                counters: _LoopCounters, recorder: FrameRecorder | None = None,
                input_wait_s: float = 0.0, input_poll_s: float = 0.0,
-               phase_s: float | None = None) -> Callable[[], None]:
+               phase_s: float | None = None, after_cycle: Callable[[], None] | None = None) -> Callable[[], None]:
     """The per-cycle body the scheduler calls (closure: no attribute look-ups per cycle).
     With ``recorder``: the drained frames, then the produced ones, go to the log (not
     recording costs one ``is None`` test per cycle and per produced batch). With
@@ -416,7 +442,8 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
     for the first ``input_poll_s`` of the wait and blocking on it after that. A frame of the
     previous period that arrived after its cycle (a late simulator) is used but does not end
     the wait: else every later cycle would find last period's frames queued and run one sample
-    behind."""
+    behind. ``after_cycle`` runs at the end of every cycle, after its frames went out (the
+    diagnostics' cycle boundary, daemon/diagnostics/link.py)."""
     frames: list[can.Message] = []
     recv, send, cycle, wall, clock = bus.recv, bus.send, core.cycle, time.time, time.monotonic
     drained = recorder.drained if recorder is not None else None
@@ -477,6 +504,8 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
                     timing.record_corner_commands(inputs, cmd_sent_s)
                 for i in n_inputs:
                     timing.record_input_age(i, int((now_s - inputs[i].timestamp_s) * ns))
+            if after_cycle is not None:   # the cycle boundary: diagnostics publish and apply (never raises)
+                after_cycle()
         except Exception:  # never out of the loop: SAFE, counted, zero speed
             counters.loop_faults += 1
             try:  # shutdown() forces SAFE and builds the zero-speed command

@@ -87,6 +87,8 @@ class HilPlan:
     daemon_frame_ids: list[int] = field(default_factory=list)
     record_ids: list[int] | None = None     # record only these frame IDs (None: every frame)
     sample_every_s: float | None = None     # sample the daemon's RSS and open descriptors (soak)
+    # More programs on the bus (a diagnostic tester): started after the daemon, ended with SIGTERM before it.
+    extra_cmds: list[list[str]] = field(default_factory=list)
 
 
 def vcan_up(channel: str = "vcan0") -> bool:
@@ -211,8 +213,9 @@ def run_plan(plan: HilPlan) -> int:
     if plan.setup_lo:
         _setup_lo()
     workdir = Path(plan.workdir)
-    logs = {name: open(workdir / f"{name}.log", "w") for name in ("daemon", "sim", "sim_restart")}  # noqa: SIM115
+    logs = {name: open(workdir / f"{name}.log", "w") for name in ("daemon", "sim", "sim_restart", "extra")}  # noqa: SIM115
     daemon = sim = None
+    extras: list[subprocess.Popen] = []
     recorder = notifier = bus = None
     first_frame: _FirstFrame | None = None
     first_command: _FirstFrame | None = None
@@ -228,6 +231,7 @@ def run_plan(plan: HilPlan) -> int:
             notifier = can.Notifier(bus, [recorder, first_frame, first_command])
             time.sleep(RECORDER_START_S)
         daemon = subprocess.Popen(plan.daemon_cmd, stdout=subprocess.DEVNULL, stderr=logs["daemon"])
+        extras.extend(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=logs["extra"]) for cmd in plan.extra_cmds)
         sim = subprocess.Popen(plan.sim_cmd, stdout=subprocess.DEVNULL, stderr=logs["sim"])
         t_start = time.monotonic()
         killed = restarted = stopped = False
@@ -264,10 +268,13 @@ def run_plan(plan: HilPlan) -> int:
             time.sleep(POLL_S)
         if plan.sample_every_s is not None:
             status["daemon_samples"] = samples
+        status["extra_exits"] = [reap(p, grace_s=STOP_GRACE_S) if p.poll() is None else p.returncode for p in extras]
         key = "sim_restart_exit" if restarted else "sim_exit"
         status[key] = sim.wait(timeout=STOP_GRACE_S) if sim.poll() is not None else reap(sim, grace_s=STOP_GRACE_S)
         status["daemon_exit"] = daemon.returncode if daemon.poll() is not None else reap(daemon, grace_s=STOP_GRACE_S)
     finally:
+        for p in extras:
+            reap(p, signal.SIGKILL, grace_s=STOP_GRACE_S)
         reap(sim, signal.SIGKILL, grace_s=STOP_GRACE_S)
         reap(daemon, signal.SIGKILL, grace_s=STOP_GRACE_S)
         if notifier is not None:
@@ -365,6 +372,8 @@ class HilRequest:
     record_daemon: bool = True                # with record: the daemon's own consumption log too
     record_frames: tuple[str, ...] | None = None   # with record: only these frames on the bus log (None: all)
     sample_every_s: float | None = None       # sample the daemon's RSS and descriptors into inner.json
+    # More programs on the bus ("{bus_yaml}" and "{daemon_yaml}" replaced by the run's configs).
+    extra_cmd_templates: tuple[tuple[str, ...], ...] = ()
 
 
 def _sensor_frame_ids(sim_config: str | Path) -> list[int]:
@@ -412,6 +421,9 @@ def run_hil(req: HilRequest) -> HilRun:
         daemon_data["firmware"] = req.firmware
     daemon_data["paths"] = {"timing_histogram": str(work / "daemon_timing.json"),
                             "summary": str(work / "daemon_summary.json")}
+    if isinstance(daemon_data.get("diagnostics"), dict):   # the run's own ECU memory, not the user's
+        daemon_data["diagnostics"]["store"] = {"dtc_memory": str(work / "nvm" / "dtc_memory.json"),
+                                               "calibration": str(work / "nvm" / "calibration.json")}
     daemon_yaml = work / "daemon.yaml"
     write_text(daemon_yaml, yaml.safe_dump(daemon_data, sort_keys=False))
     daemon_cmd = _cli("daemon", "--daemon-config", str(daemon_yaml), "--bus-config", str(bus_yaml),
@@ -441,7 +453,9 @@ def run_hil(req: HilRequest) -> HilRun:
                    timeout_s=req.duration_s * 3 + STARTUP_GRACE_S + req.extra_startup_s,
                    sim_frame_ids=_sensor_frame_ids(req.sim_config), stop_daemon_at_s=req.stop_daemon_at_s,
                    stop_daemon_for_s=req.stop_daemon_for_s, daemon_frame_ids=_command_frame_ids(req.sim_config),
-                   record_ids=_frame_ids(req.sim_config, req.record_frames), sample_every_s=req.sample_every_s)
+                   record_ids=_frame_ids(req.sim_config, req.record_frames), sample_every_s=req.sample_every_s,
+                   extra_cmds=[[a.replace("{bus_yaml}", str(bus_yaml)).replace("{daemon_yaml}", str(daemon_yaml))
+                                for a in t] for t in req.extra_cmd_templates])
     status = launch(plan, isolated=bus == "isolated",
                     status_hint=f"{req.scenario}, {req.duration_s:g} s after a start-up of a few s, {bus}")
     if not (work / "inner.json").exists():

@@ -66,6 +66,9 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--vehicle", choices=("quarter", "full"), default="quarter",
                    help="quarter: the rear corner on classic CAN; full: four corners in one daemon on the CAN FD "
                    "network (configs left at the quarter car's defaults become sim_full/daemon_full/bus_full.yaml)")
+    t.add_argument("--uds-poll-hz", type=float, default=None, metavar="HZ",
+                   help="also run the HIL loop with a UDS tester polling ReadDataByIdentifier at HZ, right after "
+                        "the run without it; the report's uds_poll compares the two")
     t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     t.add_argument("--json", action="store_true", help="one JSON object on stdout")
     t.set_defaults(func=run)
@@ -119,6 +122,12 @@ def print_table(r: dict[str, Any]) -> None:
         print(f"firmware {r['firmware']}; daemon cpu % python {fc['python']['cpu_percent']:.1f}, "
               f"c {fc['c']['cpu_percent']:.1f}; compute p50 us python {fc['python']['compute_us']['p50']:.0f}, "
               f"c {fc['c']['compute_us']['p50']:.0f} ({fc['order']})")
+    uds = r.get("uds_poll")
+    if uds:
+        print(f"with a UDS tester at {uds['poll_hz']:g} Hz ({uds['tester']['responses']} responses, "
+              f"{uds['tester']['errors']} errors): wake late p99 {uds['wake_late_us']['p99']:.0f} us "
+              f"(x{uds['ratio_wake_late_p99']:.3f}), sensor-to-command p99 {uds['sensor_to_command_us']['p99']:.0f} us "
+              f"(x{uds['ratio_sensor_to_command_p99']:.3f})")
     print(f"bench wall time {r['bench']['wall_s']:.0f} s; files in {r['bench']['files_dir']}/..")
 
 
@@ -137,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
                        sim_config=_config(args.sim_config, DEFAULT_SIM_CONFIG, "sim_full.yaml", full),
                        bus_config=_config(args.bus_config, DEFAULT_BUS_CONFIG, "bus_full.yaml", full),
                        plots=not args.no_plots, full_car=full,
-                       firmware=args.firmware)
+                       firmware=args.firmware, uds_poll_hz=args.uds_poll_hz)
     try:
         report = run_bench(req)
     except BenchError as exc:

@@ -87,6 +87,7 @@ class BenchRequest:
     firmware: str | None = None           # the build measured (python | c); None: the daemon config's firmware
     plots: bool = True
     full_car: bool = False                # the four-corner car on the CAN FD network (daemon/sim/bus configs: full)
+    uds_poll_hz: float | None = None      # also a HIL run with a UDS tester polling ReadDataByIdentifier at this rate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,6 +123,8 @@ def preflight(req: BenchRequest) -> Plan:
         raise BenchError(f"--rate-hz must be a finite number > 0, got {req.rate_hz}")
     if not (math.isfinite(req.duration_s) and req.duration_s > 0):
         raise BenchError(f"--duration must be a finite number > 0 s, got {req.duration_s}")
+    if req.uds_poll_hz is not None and not (math.isfinite(req.uds_poll_hz) and req.uds_poll_hz > 0):
+        raise BenchError(f"--uds-poll-hz must be a finite number > 0, got {req.uds_poll_hz}")
     data = read_yaml(req.daemon_config)   # a merge patch (daemon_full.yaml) resolved against its base
     if data.get("network") is not None:   # the run's copy lives elsewhere: the network by absolute path
         data["network"] = str((Path(req.daemon_config).resolve().parent / data["network"]).resolve())
