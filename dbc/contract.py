@@ -42,6 +42,9 @@ CAUSE_PREFIXES = ("FormatFail", "RateFail", "PlausFail")
 # The ECU's own fault causes, one bit each for the whole network.
 ECU_CAUSE_SIGNALS = ("DriveFault", "Masquerade", "Overrun", "OwnStall")
 STATUS_TIMING_SIGNALS = ("WakeLateP99_us", "WakeLateMax_us", "SensorToCmdP99_us", "OverrunCount")
+# Status signals taken from the scheduler's wall clock (timing summary, the Overrun cause bit): a
+# replay of the log, which has no wall clock, cannot reproduce them.
+WALL_CLOCK_SIGNALS = (*STATUS_TIMING_SIGNALS, "Overrun")
 
 
 @dataclass(frozen=True)

@@ -243,7 +243,8 @@ def test_progress_on_stderr_never_on_json_stdout(artifact_path, tmp_path):
                  "--out", str(tmp_path / "sweep"), "--json", cwd=tmp_path, env=env)
     assert sweep.returncode == 0, sweep.stderr
     assert json.loads(sweep.stdout)["offsets_deg"] == [90.0, 100.0]
-    assert "sweep: road_a at each Δθ_e" in sweep.stderr and "2/2" in sweep.stderr
+    # its total: a fast run may never redraw before the bar is removed
+    assert "sweep: road_a at each Δθ_e" in sweep.stderr and "/2 [" in sweep.stderr
     quiet = _cli("sweep", "--offsets", "90", "--duration", "0.5", "--controller", str(artifact_path),
                  "--out", str(tmp_path / "sweep"), cwd=tmp_path, env={"SAVGS_PROGRESS": "0"})
     assert quiet.returncode == 0 and "sweep: road_a" not in quiet.stderr

@@ -27,6 +27,7 @@ from dbc.mf4 import Mf4LogWriter
 from savgs.cli import main
 from savgs.record import convert_log, record_bus
 from savgs.replay import CMD_FRAME, ReplayError, read_log
+from savgs.replay.contract import SHIPPED_NETWORK
 from tests.conftest import CONFIG, REPO
 from tests.daemon_process import daemon_process_files
 
@@ -308,4 +309,4 @@ def test_daemon_process_records_mf4(tmp_path, artifact_path):
     assert read_meta(out)["consumption_order"] is True and read_meta(out)["format"] == "mf4"
     assert not (tmp_path / "run.mf4.partial.log").exists()
     codec = load_codec()
-    assert {codec.decode(m).name for m in frames} == {CMD_FRAME, "SAVGS_STATUS"}
+    assert {codec.decode(m).name for m in frames} == set(SHIPPED_NETWORK.output_frames)   # the ECU's own frames only

@@ -186,6 +186,7 @@ def test_status_frame_carries_the_timing_summary_of_the_run() -> None:
     counters = dict.fromkeys(SENSOR_VALUES, 0)
     statuses: list[tuple[int, dict]] = []
     published: list = []
+    status_id = codec.frames["SAVGS_STATUS"].frame_id
     sensor_phase_ns = 300 * US
 
     def body() -> None:
@@ -198,9 +199,10 @@ def test_status_frame_carries_the_timing_summary_of_the_run() -> None:
         clock.now_ns += int(rng.integers(30 * US, 90 * US))       # compute and send
         if core.stepped:
             timing.record_command(core.newest_input_timestamp_s, T0_S + clock.now_ns / 1e9)
-        for msg in out[1:]:
-            statuses.append((timing.cycles, codec.decode(msg).signals))
-            published.append(timing.status)
+        for msg in out:
+            if msg.arbitration_id == status_id:
+                statuses.append((timing.cycles, codec.decode(msg).signals))
+                published.append(timing.status)
 
     Scheduler(PERIOD_NS, RandomWaiter(clock, rng, stall_every=61), timing, clock_ns=clock).run(
         body, StopFlag(), end_ns=3 * window * PERIOD_NS + PERIOD_NS // 2, first_deadline_ns=PERIOD_NS)
@@ -333,7 +335,9 @@ def test_bad_requests_are_one_line_and_exit_2_before_anything_starts(
 def test_2khz_is_allowed_but_above_the_design_target() -> None:
     plan = preflight(BenchRequest(rate_hz=2000.0))
     assert LOAD_LIMIT < plan.bus_load <= 1.0
-    assert plan.bus_load == pytest.approx(0.91, abs=0.01)
+    # the load of the contract's frames at 2 kHz (the 1 ms frames twice as often, the 10 ms ones not)
+    expected = bus_load(load_codec(REPO / "dbc" / "savgs.dbc").database, plan.bitrate_bps, 2000.0)
+    assert plan.bus_load == pytest.approx(expected.load_worst_case)
 
 
 def test_rate_dbc_carries_half_millisecond_cycles(tmp_path: Path) -> None:

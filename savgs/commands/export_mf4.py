@@ -44,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=run, tol=DEFAULT_TOL, cycle_latency_us=None, window_us=DEFAULT_WINDOW_S * US_PER_S,
                    no_evidence=True, own_frames="auto", bus="isolated", bus_config=str(DEFAULT_BUS_CONFIG),
-                   interface=None)
+                   interface=None, firmware="python")   # the channels come from the Python step's detail
 
 
 def run(args: argparse.Namespace) -> int:

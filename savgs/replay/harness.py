@@ -15,7 +15,7 @@ the measured default for a log without metadata.
 
 Comparison (``Harness.rows``): after DBC decoding, signal by signal,
 |a-b| <= max(tol, tol*max(|a|,|b|)); E2E CRC and counters are never compared, nor SAVGS_STATUS's
-timing fields (``IGNORED_SIGNALS``). Payloads equal apart from CRC and counter decode equal, so
+timing fields and Overrun bit (``IGNORED_SIGNALS``: the wall clocks). Payloads equal apart from CRC and counter decode equal, so
 only frames whose payloads differ are decoded.
 """
 
@@ -32,7 +32,7 @@ import can
 from daemon.corner import ControlLaw
 from daemon.ecu import EcuConfig, EcuCore
 from dbc.codec import Codec, Decoded
-from dbc.contract import Network
+from dbc.contract import WALL_CLOCK_SIGNALS, Network
 from savgs.replay.contract import CMD_FRAME, SHIPPED_NETWORK, STATUS_FRAME
 from savgs.replay.log import RecordedLog
 from savgs.replay.plan import CyclePlan, CycleSlot, Decision
@@ -44,9 +44,8 @@ DEFAULT_TOL = 1e-7
 HIL_CYCLE_LATENCY_S = 70e-6
 DEFAULT_WINDOW_S = 400e-6
 RECORDED_CACHE = 64              # decoded recorded frames kept: a search compares a few cycles' commands many times
-STATUS_SIGNALS_TIMING = ("WakeLateP99_us", "WakeLateMax_us", "SensorToCmdP99_us", "OverrunCount")
 IGNORED_SIGNALS: Mapping[str, frozenset[str]] = {CMD_FRAME: frozenset(),
-                                                 STATUS_FRAME: frozenset(STATUS_SIGNALS_TIMING)}
+                                                 STATUS_FRAME: frozenset(WALL_CLOCK_SIGNALS)}
 
 
 @dataclass(frozen=True)
@@ -78,7 +77,7 @@ class Harness:
                  rx_indices: Sequence[int] | None = None) -> None:
         self.log, self.plan, self.codec, self.setup = log, plan, codec, setup
         self.make_law = make_law
-        own = {codec.frames[f].frame_id for f in SHIPPED_NETWORK.output_frames}
+        own = {codec.frames[f].frame_id for f in setup.network.output_frames}
         keep = list(rx_indices) if rx_indices is not None else [
             i for i, m in enumerate(log.messages)
             if setup.own_frames_received or m.arbitration_id not in own or m.is_extended_id]
@@ -125,7 +124,7 @@ class Harness:
         if not recorded.signals:
             return []
         signals = self.codec.decode(replayed).signals
-        ignored, tol = IGNORED_SIGNALS[frame], self.setup.tol
+        ignored, tol = IGNORED_SIGNALS.get(frame, frozenset()), self.setup.tol
         rows = []
         for sig, b in recorded.signals.items():
             if sig in ignored:
