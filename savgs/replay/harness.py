@@ -15,8 +15,8 @@ the measured default for a log without metadata.
 
 Comparison (``Harness.rows``): after DBC decoding, signal by signal,
 |a-b| <= max(tol, tol*max(|a|,|b|)); E2E CRC and counters are never compared, nor SAVGS_STATUS's
-timing fields and Overrun bit (``IGNORED_SIGNALS``: the wall clocks). Payloads equal apart from CRC and counter decode equal, so
-only frames whose payloads differ are decoded.
+wall-clock signals, its timing summary and Overrun bit (``IGNORED_SIGNALS``). Payloads equal apart
+from CRC and counter decode equal, so only frames whose payloads differ are decoded.
 """
 
 from __future__ import annotations
