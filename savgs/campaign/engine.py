@@ -92,6 +92,13 @@ def _task_attempts(keys: list[str], retries: int, dask_scheduler: Any = None) ->
     return out
 
 
+def _share(client: Any, artifact: ControllerArtifact) -> Any:
+    """``artifact`` on every worker under a key of its own: a content-hashed key would be shared with
+    an earlier campaign's (whose release can then drop it under this one: "lost dependencies"), and
+    one copy would die with a killed worker."""
+    return client.scatter(artifact, hash=False, broadcast=True)
+
+
 def _controllers(plan: Plan, todo: list[dict[str, Any]], client: Any, cache_dir: Path,
                  retries: int) -> tuple[dict[str | None, Any], dict[str, tuple[str, Path]]]:
     """variant -> artifact future, and the synthesis futures' keys -> (variant, cache file)."""
@@ -105,13 +112,13 @@ def _controllers(plan: Plan, todo: list[dict[str, Any]], client: Any, cache_dir:
             c = campaign.configs
             art = obtain_controller(None, config_path=c.controller, vehicle_path=c.vehicle,
                                     corner_name=campaign.spec.corner)
-            out[variant] = client.scatter(art)
+            out[variant] = _share(client, art)
             continue
         digest = plan.weights_hash[variant]
         path = cache_dir / f"{variant}-{digest[:16]}.json"
         if path.exists():
             try:
-                out[variant] = client.scatter(load_artifact(path))
+                out[variant] = _share(client, load_artifact(path))
                 continue
             except ConfigError as exc:
                 print(f"savgs campaign: {exc}; synthesising again", file=sys.stderr)
