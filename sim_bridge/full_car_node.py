@@ -22,7 +22,6 @@ balance, DESIGN §3).
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -39,9 +38,9 @@ from firmware_model.full_car import FullCarDesign, load_full_car
 from sim_bridge import actuator as act
 from sim_bridge import full_car_plant as fc
 from sim_bridge import plant
-from sim_bridge.drive_link import GRID_TOL_STEPS, DriveCommandParams
+from sim_bridge.drive_link import DriveCommandParams
 from sim_bridge.full_car_roads import FullCarInputs, full_car_inputs, scenario_names
-from sim_bridge.node import MAX_PLANT_STEP_S, CornerPort, SimConfig, due_order, emit_due
+from sim_bridge.node import MAX_PLANT_STEP_S, CornerPort, GridNode, SimConfig, due_order
 from sim_bridge.sensors import SensorsConfig, corner_sensor_seed, load_sensors, make_sensors
 
 
@@ -80,7 +79,7 @@ class FullCarTruth:
         return cls(**kwargs)
 
 
-class FullCarNode:
+class FullCarNode(GridNode):
     """Full-car plant + four drives + every corner's sensor node behind the bus (module docstring).
 
     ``inputs``: the road under each tyre at the plant's half steps (``full_car_roads``; its
@@ -141,50 +140,15 @@ class FullCarNode:
                               f"periods {sorted(periods)} s")
         self._warm_up()
 
-    # -- the SimNode interface -------------------------------------------------------------
-
-    @property
-    def step_index(self) -> int:
-        return self._k
-
-    @property
-    def until_s(self) -> float:
-        return self._until_s
-
-    @property
-    def end_time_s(self) -> float:
-        return self.n_steps * self.dt_s
-
-    @property
-    def sample_period_s(self) -> float:
-        return self._schedules[0].period_s
-
-    @property
-    def frames_sent(self) -> dict[str, int]:
-        return {s.frame: s.sent for s in self._schedules}
-
-    def next_frame_time_s(self) -> float | None:
-        times = [s.next_s for s in self._schedules
-                 if math.floor(s.next_s / self.dt_s + GRID_TOL_STEPS) < self.n_steps]
-        return min(times) if times else None
-
-    def advance(self, until_s: float, received: Sequence[can.Message] = ()) -> list[can.Message]:
-        """Take the frames received so far (virtual timestamps; every drive sees every frame and
-        keeps its own corner's command), integrate every step that starts before ``until_s`` and
-        return the corner frames of the instants ≤ until_s."""
-        if until_s < self._until_s - GRID_TOL_STEPS * self.dt_s:
-            raise ValueError(f"advance: until_s {until_s} is before the node's time {self._until_s}")
-        self._until_s = max(self._until_s, until_s)
-        if received:   # only the command frames reach the drives (the rest: own echoes, status)
+    def _receive(self, received: Sequence[can.Message]) -> None:
+        """Every drive sees every command frame and keeps its own corner's command; the rest
+        (own echoes, status) never reaches the drives."""
+        if received:
             commands = [m for m in received if m.arbitration_id in self._command_ids]
             self.ignored_frames += len(received) - len(commands)
             if commands:
                 for link in self._links:
                     link.receive(commands)
-        k_end = min(self.n_steps, math.ceil(until_s / self.dt_s - GRID_TOL_STEPS))
-        self._integrate_to(k_end)
-        return emit_due(self._entries, self._sender, until_s + GRID_TOL_STEPS * self.dt_s, self.n_steps,
-                        self.dt_s, self._port_row)
 
     def ground_truth(self) -> FullCarTruth:
         k = self._k

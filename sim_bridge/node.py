@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -125,7 +126,75 @@ class _Schedule:
         self.next_s = self.phase_s + self.index * self.period_s
 
 
-class SimNode:
+class GridNode(ABC):
+    """What every simulator node shares: the plant steps of ``dt_s`` up to ``n_steps``, the sensor
+    frames' schedules on one sample grid, and ``advance`` (take frames, integrate, emit). A node sets
+    ``dt_s``, ``n_steps``, ``_k``, ``_until_s``, ``_schedules``, ``_entries`` and ``_sender`` and
+    implements ``_receive``, ``_integrate_to`` and ``_port_row``."""
+
+    dt_s: float
+    n_steps: int
+    _k: int
+    _until_s: float
+    _schedules: list[_Schedule]
+    _entries: list[Any]
+    _sender: E2ESender
+
+    @property
+    def step_index(self) -> int:
+        """Number of plant steps integrated; the state is at ``step_index * dt_s``."""
+        return self._k
+
+    @property
+    def until_s(self) -> float:
+        """Virtual time the node has been advanced to."""
+        return self._until_s
+
+    @property
+    def end_time_s(self) -> float:
+        """End of the scenario inputs: no step starts at or after it."""
+        return self.n_steps * self.dt_s
+
+    @property
+    def sample_period_s(self) -> float:
+        """The sensor nodes' sample period (one grid: the DBC's cycle time of the input frames)."""
+        return self._schedules[0].period_s
+
+    @property
+    def frames_sent(self) -> dict[str, int]:
+        return {s.frame: s.sent for s in self._schedules}
+
+    def next_frame_time_s(self) -> float | None:
+        """Earliest sample instant not yet sent, or None when no frame is left in the run."""
+        times = [s.next_s for s in self._schedules if _row_of(s.next_s, self.dt_s) < self.n_steps]
+        return min(times) if times else None
+
+    def advance(self, until_s: float, received: Sequence[can.Message] = ()) -> list[can.Message]:
+        """Take the frames received so far (timestamps in virtual time), integrate every step
+        that starts before ``until_s`` and return the sensor frames of the instants ≤ until_s."""
+        if until_s < self._until_s - GRID_TOL_STEPS * self.dt_s:
+            raise ValueError(f"advance: until_s {until_s} is before the node's time {self._until_s}")
+        self._until_s = max(self._until_s, until_s)
+        self._receive(received)
+        k_end = min(self.n_steps, math.ceil(until_s / self.dt_s - GRID_TOL_STEPS))
+        self._integrate_to(k_end)
+        return emit_due(self._entries, self._sender, until_s + GRID_TOL_STEPS * self.dt_s, self.n_steps,
+                        self.dt_s, self._port_row)
+
+    @abstractmethod
+    def _receive(self, received: Sequence[can.Message]) -> None:
+        """Hand the received frames to the node's drive(s)."""
+
+    @abstractmethod
+    def _integrate_to(self, k_end: int) -> None:
+        """Integrate the plant up to step ``k_end``."""
+
+    @abstractmethod
+    def _port_row(self, port: CornerPort, k: int) -> tuple[np.ndarray, bool]:
+        """The plant output row of ``port``'s corner at step ``k`` and whether the drive was live."""
+
+
+class SimNode(GridNode):
     """Plant + drive + sensor nodes behind the bus; see the module docstring for the rules.
 
     ``inputs``: the scenario's exogenous inputs at the plant's half steps (its ``dt_s`` is the
@@ -171,49 +240,7 @@ class SimNode:
         self._entries = due_order(codec, [self.port])
         self._warm_up()
 
-    # -- public state ----------------------------------------------------------------------
-
-    @property
-    def step_index(self) -> int:
-        """Number of plant steps integrated; the state is at ``step_index * dt_s``."""
-        return self._k
-
-    @property
-    def until_s(self) -> float:
-        """Virtual time the node has been advanced to."""
-        return self._until_s
-
-    @property
-    def end_time_s(self) -> float:
-        """End of the scenario inputs: no step starts at or after it."""
-        return self.n_steps * self.dt_s
-
-    @property
-    def sample_period_s(self) -> float:
-        """The sensor nodes' sample period (one grid: the DBC's cycle time of the input frames)."""
-        return self._schedules[0].period_s
-
-    @property
-    def frames_sent(self) -> dict[str, int]:
-        return {s.frame: s.sent for s in self._schedules}
-
-    def next_frame_time_s(self) -> float | None:
-        """Earliest sample instant not yet sent, or None when no frame is left in the run."""
-        times = [s.next_s for s in self._schedules if self._row_of(s.next_s) < self.n_steps]
-        return min(times) if times else None
-
     # -- the core --------------------------------------------------------------------------
-
-    def advance(self, until_s: float, received: Sequence[can.Message] = ()) -> list[can.Message]:
-        """Take the frames received so far (timestamps in virtual time), integrate every step
-        that starts before ``until_s`` and return the sensor frames of the instants ≤ until_s."""
-        if until_s < self._until_s - GRID_TOL_STEPS * self.dt_s:
-            raise ValueError(f"advance: until_s {until_s} is before the node's time {self._until_s}")
-        self._until_s = max(self._until_s, until_s)
-        self.link.receive(received)
-        k_end = min(self.n_steps, math.ceil(until_s / self.dt_s - GRID_TOL_STEPS))
-        self._integrate_to(k_end)
-        return self._emit(until_s)
 
     def ground_truth(self) -> GroundTruth:
         """The run so far (steps 0 .. step_index − 1)."""
@@ -263,9 +290,6 @@ class SimNode:
 
     # -- sensor frames ---------------------------------------------------------------------
 
-    def _row_of(self, instant_s: float) -> int:
-        return _row_of(instant_s, self.dt_s)
-
     def _row(self, k: int) -> tuple[np.ndarray, bool]:
         """Outputs at step k and whether a valid command is live there."""
         if k < self._k:
@@ -278,9 +302,8 @@ class SimNode:
             self._peek_k = k
         return self._peek, self.link.live
 
-    def _emit(self, until_s: float) -> list[can.Message]:
-        return emit_due(self._entries, self._sender, until_s + GRID_TOL_STEPS * self.dt_s, self.n_steps,
-                        self.dt_s, self._port_row)
+    def _receive(self, received: Sequence[can.Message]) -> None:
+        self.link.receive(received)
 
     def _port_row(self, port: CornerPort, k: int) -> tuple[np.ndarray, bool]:
         return self._row(k)
