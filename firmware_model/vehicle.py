@@ -13,7 +13,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -204,13 +204,19 @@ class _SpeedRating:
 def load_max_sl_speed_rad_s(path: str | Path = DEFAULT_ACTUATOR_PATH) -> float:
     """The SL's maximum output speed (rad/s) from the actuator file, its one place (Table A.4).
     The firmware and the daemon clamp to it; the simulator's drive model reads the same key."""
-    data = read_yaml(path)
+    data = _actuator_keys(path, ("max_output_speed_rpm",), read_yaml(path))
+    return build(_SpeedRating, data, str(path)).max_output_speed_rpm * RPM_TO_RAD_S
+
+
+def _actuator_keys(path: str | Path, keys: tuple[str, ...], data: Any, where: str = "") -> dict[str, Any]:
+    """``keys`` of ``data``, the actuator file's mapping at ``where`` (the whole file by default); a
+    missing one is a ConfigError naming it (the firmware reads only what it needs of the file)."""
     if not isinstance(data, dict):
-        raise ConfigError(str(path), "", "must be a mapping")
-    key = "max_output_speed_rpm"
-    if key not in data:
-        raise ConfigError(str(path), key, "missing")
-    return build(_SpeedRating, {key: data[key]}, str(path)).max_output_speed_rpm * RPM_TO_RAD_S
+        raise ConfigError(str(path), where, "must be a mapping" if not where else "missing")
+    for key in keys:
+        if key not in data:
+            raise ConfigError(str(path), f"{where}.{key}" if where else key, "missing")
+    return {k: data[k] for k in keys}
 
 
 @dataclass(frozen=True)
@@ -226,16 +232,9 @@ def load_max_sl_accel_rad_s2(path: str | Path = DEFAULT_ACTUATOR_PATH, limit_set
     over the SL-side inertia N² J_rotor + J_link, with no load (an upper bound of what the drive can
     do; the daemon slew-limits its speed command to it, since a faster change cannot be followed)."""
     data = read_yaml(path)
-    if not isinstance(data, dict):
-        raise ConfigError(str(path), "", "must be a mapping")
+    inertia = _actuator_keys(path, ("gear_ratio", "rotor_inertia_kg_m2", "link_inertia_kg_m2"), data)
     sets = data.get("limit_sets")
-    if not isinstance(sets, dict) or limit_set not in sets or not isinstance(sets[limit_set], dict):
-        raise ConfigError(str(path), f"limit_sets.{limit_set}", "missing")
-    keys = ("gear_ratio", "rotor_inertia_kg_m2", "link_inertia_kg_m2")
-    for key in keys:
-        if key not in data:
-            raise ConfigError(str(path), key, "missing")
-    if "torque_n_m" not in sets[limit_set]:
-        raise ConfigError(str(path), f"limit_sets.{limit_set}.torque_n_m", "missing")
-    r = build(_AccelRating, {**{k: data[k] for k in keys}, "torque_n_m": sets[limit_set]["torque_n_m"]}, str(path))
+    chosen = sets.get(limit_set) if isinstance(sets, dict) else None
+    torque = _actuator_keys(path, ("torque_n_m",), chosen, f"limit_sets.{limit_set}")
+    r = build(_AccelRating, {**inertia, **torque}, str(path))
     return r.torque_n_m / (r.gear_ratio ** 2 * r.rotor_inertia_kg_m2 + r.link_inertia_kg_m2)

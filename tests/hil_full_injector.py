@@ -26,6 +26,7 @@ import yaml
 from common.rt import RealtimeSetup
 from dbc.contract import FULL_NETWORK_PATH, load_contract
 from dbc.e2e import next_counter
+from savgs.bench.fault_injector import is_active_command
 from sim_bridge.node import load_sim_config
 
 PERIOD_S = 1e-3
@@ -64,10 +65,8 @@ def main() -> int:
         k = 0
         while (now := time.monotonic()) - t0 < max_duration_s:
             while t_active is None and (msg := bus.recv(timeout=0.0)) is not None:
-                if msg.arbitration_id == cmd_id:
-                    decoded = codec.decode(msg)
-                    if decoded.usable and all(int(decoded.signals[m]) == active for m in mode_signals):
-                        t_active = now
+                if is_active_command(msg, codec, cmd_id, mode_signals, active):
+                    t_active = now
             since = None if t_active is None else now - t_active
             if since is not None and since >= end_s + TAIL_S:
                 break

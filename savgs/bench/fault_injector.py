@@ -79,6 +79,15 @@ def nominal_values(sprung_acc_m_s2: float) -> dict[str, dict[str, float]]:
     }
 
 
+def is_active_command(msg: can.Message, codec: Codec, cmd_id: int, mode_signals: list[str], active: int) -> bool:
+    """Whether ``msg`` is a usable command frame with every corner's mode ACTIVE (the fault window
+    is timed from the first one)."""
+    if msg.arbitration_id != cmd_id:
+        return False
+    decoded = codec.decode(msg)
+    return decoded.usable and all(int(decoded.signals[m]) == active for m in mode_signals)
+
+
 def masquerade_rate(fault: str) -> int:
     """Frames per period of the second BODY_ACC sender of ``masquerade_<N>x`` (0 otherwise)."""
     if fault.startswith("masquerade_") and fault.endswith("x"):
@@ -188,11 +197,9 @@ def main(argv: list[str] | None = None) -> int:
         k = 0
         while (now := time.monotonic()) - t0 < max_duration_s:
             while t_active is None and (msg := bus.recv(timeout=0.0)) is not None:
-                if msg.arbitration_id == cmd_id:
-                    decoded = codec.decode(msg)
-                    if decoded.usable and int(decoded.signals["Mode"]) == active:
-                        t_active = now
-                        report["active_s"] = time.time()
+                if is_active_command(msg, codec, cmd_id, ["Mode"], active):
+                    t_active = now
+                    report["active_s"] = time.time()
             since = None if t_active is None else now - t_active
             if since is not None and since >= end_s + TAIL_S:
                 break
