@@ -47,6 +47,7 @@ demo: $(STAMP) $(CEXT)
 	$(BIN)/savgs demo --out $(OUT)
 
 test: $(STAMP) $(CEXT)
+	@command -v systemd-analyze >/dev/null || { apt-get update -qq && apt-get install -y -qq systemd; }
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -m "not vcan"
 

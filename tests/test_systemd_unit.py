@@ -15,7 +15,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 import yaml
 
 from tests.conftest import CONFIG, REPO
@@ -59,11 +58,10 @@ def test_networkd_files_match_the_bus_config():
     assert bitrate == "1M" and bus["bitrate"] == 1_000_000
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed (apt: systemd)")
 def test_systemd_analyze_verify(tmp_path):
+    assert shutil.which("systemd-analyze"), "systemd-analyze missing: apt-get install systemd (make test does)"
     savgs = Path(sys.executable).with_name("savgs")
-    if not savgs.is_file():
-        pytest.skip(f"no savgs console script beside {sys.executable}")
+    assert savgs.is_file(), f"no savgs console script beside {sys.executable} (make venv installs it)"
     unit = tmp_path / UNIT.name
     unit.write_text(UNIT.read_text().replace(INSTALLED_SAVGS, str(savgs)))
     done = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60)
