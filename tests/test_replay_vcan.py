@@ -1,18 +1,22 @@
 """Recording and replay on a real SocketCAN vcan0 (issue 6 item 3), inside the uml-vcan guest
 (.ci/run; DESIGN.md §7): can-utils ``canplayer`` plays a log written by ``savgs record``,
 while can-utils ``candump -l`` and ``savgs record`` (python-can socketcan) both record vcan0;
-both recordings hold exactly the frames played, in order, and replay in lockstep, reproducing
-every command unless a guest stall longer than the inputs' 3 ms timeout got in between.
+both recordings hold exactly the frames played, in order, and replay in lockstep.
 
-The played log is the first 1.2 s of the SIL reference run, played back to back (``-t``): each
-command follows its cycle's sensor frames on the wire, all within the inputs' timeout, and the
-replay assumes no drain-to-send time (``cycle_latency_s`` 0). can-utils is a Debian package
-installed on the host by .ci/run (the guest's root is the host's, read-only). Nothing here
-asserts a time: the guest has one vCPU and a 10 ms tick.
+The played log is the first 1.2 s of the SIL reference run, played back to back (``-t``): the
+guest (one vCPU, 10 ms tick) cannot pace 1 kHz. So each recording is replayed twice: at the
+played log's times, where it must reproduce every command (the frames the real bus carried,
+through each recorder's file format); and at its own guest times, where the ECU's timing checks
+see the playback as it was (frames faster than their DBC cycle time are rate faults, gaps over
+the 3 ms timeout are timeouts): a mismatch there must come with such a fault counted, and no
+content fault (format, CRC, counter, range) may appear. can-utils is a Debian package installed
+on the host by .ci/run (the guest's root is the host's, read-only). Nothing here asserts a time.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import shutil
 import signal
 import subprocess
@@ -27,6 +31,7 @@ from dbc.codec import load_codec
 from firmware_model.step import FirmwareController
 from savgs.commands.record import READY_LINE
 from savgs.replay import ReplaySetup, diff_text, lockstep, read_log
+from savgs.replay.log import RecordedLog
 from tests.conftest import CONFIG, REPO
 
 pytestmark = pytest.mark.vcan
@@ -40,6 +45,8 @@ STOP_TIMEOUT_S = 30.0
 RECORD_MARGIN_S = 4.0         # savgs record runs this much past the end of the playing
 DECODED_LINES = 200
 CAN_UTILS = ("candump", "canplayer")
+TIMING_FAULTS = ("rate", "time", "timeouts")            # what guest timing can cause (daemon/inputs.py)
+CONTENT_FAULTS = ("format", "crc", "counter", "range")  # what only changed bytes can cause
 
 
 def _need_can_utils() -> None:
@@ -58,12 +65,26 @@ def _slice(dst: Path) -> int:
     return sum(1 for line in lines if " vcan0 080#" in line)
 
 
-def _replay(path: Path, artifact, rear, firmware_params):
+def _replay(log: RecordedLog, artifact, rear, firmware_params):
     codec = load_codec()
     cfg = load_daemon_config(CONFIG / "daemon.yaml")
     setup = ReplaySetup(cfg.ecu, cfg.rate_hz, cfg.max_frames_per_cycle, 120.0, own_frames_received=False,
                         cycle_latency_s=0.0)
-    return lockstep(read_log(path, codec), codec, setup, lambda: FirmwareController(artifact, rear, firmware_params))
+    return lockstep(log, codec, setup, lambda: FirmwareController(artifact, rear, firmware_params))
+
+
+def _at_times_of(recorded: RecordedLog, played: RecordedLog) -> RecordedLog:
+    """``recorded``'s frames (the same as ``played``'s, checked) stamped with ``played``'s times."""
+    messages = []
+    for msg, ref in zip(recorded.messages, played.messages, strict=True):
+        msg = copy.copy(msg)
+        msg.timestamp = ref.timestamp
+        messages.append(msg)
+    return dataclasses.replace(recorded, messages=tuple(messages), arrival_s=played.arrival_s)
+
+
+def _fault_counts(result, kinds: tuple[str, ...]) -> int:
+    return sum(i[k] for i in result.ecu_summary["inputs"].values() for k in kinds)
 
 
 def _wait_ready(proc: subprocess.Popen) -> None:
@@ -91,9 +112,7 @@ def test_canplayer_plays_a_savgs_log_that_candump_and_savgs_record_capture(tmp_p
     try:
         _wait_ready(record)
         time.sleep(CANDUMP_START_S)
-        # -t: back to back, in order. The guest cannot pace 1 kHz (10 ms tick): with the original
-        # timing the inputs would time out between frames; in order and within the 3 ms timeout
-        # the replay is timing-free and must reproduce every command.
+        # -t: back to back, in order (the guest cannot pace 1 kHz; module docstring)
         subprocess.run(["canplayer", "-t", "-I", str(played)], check=True, timeout=STOP_TIMEOUT_S + PLAY_S)
         time.sleep(SETTLE_S)
     finally:
@@ -103,18 +122,22 @@ def test_canplayer_plays_a_savgs_log_that_candump_and_savgs_record_capture(tmp_p
     dumps = list(dump_dir.glob("candump-*.log"))
     assert len(dumps) == 1
     codec = load_codec()
-    sent = [(m.arbitration_id, bytes(m.data)) for m in read_log(played, codec).messages]
-    for log in (dumps[0], ours):
-        got = [(m.arbitration_id, bytes(m.data)) for m in read_log(log, codec).messages]
-        assert got == sent, f"{log.name}: {len(got)} frames recorded, {len(sent)} played"
-        result = _replay(log, artifact, rear, firmware_params)
-        timeouts = sum(i["timeouts"] for i in result.ecu_summary["inputs"].values())
-        print(f"{log.name}: {result.frames} frames, {result.commands_compared} commands, "
-              f"{result.mismatches} mismatches, {timeouts} input timeouts (guest stalls)")
-        assert result.commands_compared == n_cmd
-        # Exact unless the guest stalled for more than the 3 ms input timeout between two frames
-        # (its 10 ms tick): then the replay correctly goes DEGRADED where the SIL run did not.
-        assert result.mismatches == 0 or timeouts > 0, diff_text(result)
+    played_log = read_log(played, codec)
+    sent = [(m.arbitration_id, bytes(m.data)) for m in played_log.messages]
+    for path in (dumps[0], ours):
+        log = read_log(path, codec)
+        got = [(m.arbitration_id, bytes(m.data)) for m in log.messages]
+        assert got == sent, f"{path.name}: {len(got)} frames recorded, {len(sent)} played"
+        exact = _replay(_at_times_of(log, played_log), artifact, rear, firmware_params)
+        assert exact.commands_compared == n_cmd
+        assert exact.mismatches == 0, diff_text(exact)
+        guest = _replay(log, artifact, rear, firmware_params)
+        timing, content = _fault_counts(guest, TIMING_FAULTS), _fault_counts(guest, CONTENT_FAULTS)
+        print(f"{path.name}: {guest.frames} frames, {guest.commands_compared} commands; at the guest's times "
+              f"{guest.mismatches} mismatches, {timing} timing faults, {content} content faults")
+        assert guest.commands_compared == n_cmd
+        assert content == 0, guest.ecu_summary["inputs"]
+        assert guest.mismatches == 0 or timing > 0, diff_text(guest)
     out = subprocess.run([shutil.which("cantools", path=str(Path(sys.executable).parent)) or "cantools",
                           "decode", str(REPO / "dbc" / "savgs.dbc")],
                          input="".join(ours.read_text().splitlines(keepends=True)[:DECODED_LINES]), capture_output=True,

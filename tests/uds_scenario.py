@@ -4,7 +4,9 @@ Used by tests/test_uds*.py on each bus: in-process on python-can's virtual bus (
 thread), and as a program (``python tests/uds_scenario.py BUS_YAML DAEMON_YAML WORKDIR OUT_JSON
 [--setup-lo]``) inside a lo-only network namespace (udp_multicast) or inside uml-vcan (vcan0),
 where the daemon is a ``savgs daemon`` process. A sensor node thread plays BODY_ACC, WHEEL_NODE
-and ACT_DRIVE at 200 Hz with plausible values and can hold BODY_ACC back (a sensor timeout);
+and ACT_DRIVE at 200 Hz, or at the daemon's DBC cycle time where that is slower (the ECU's rate
+check, ``dbc.e2e.FrameRateCheck``, makes a faster sender a fault: the 100 Hz contract of
+uml-vcan), with plausible values and can hold BODY_ACC back (a sensor timeout);
 an observer records the SlAngleCmd the ECU sends. Steps:
 
 1. wait for ACTIVE (ecu_state DID); read every DID; TesterPresent and ReadDataByIdentifier
@@ -42,8 +44,10 @@ if str(REPO) not in sys.path:
 from daemon.diagnostics import dids  # noqa: E402
 from daemon.diagnostics.host import CAN_STD_MASK  # noqa: E402
 from daemon.diagnostics.security import read_secret  # noqa: E402
+from daemon.main import load_daemon_config  # noqa: E402
 from dbc.bus import load_bus_config, open_bus  # noqa: E402
 from dbc.codec import load_codec  # noqa: E402
+from dbc.contract import load_contract  # noqa: E402
 from dbc.e2e import next_counter  # noqa: E402
 from savgs.uds_tester import UDS_ERRORS, load_tester_setup, tester  # noqa: E402
 
@@ -61,11 +65,11 @@ SL_ANGLE_RAD = round(math.radians(90.0), 4)
 
 
 class SensorNode(threading.Thread):
-    """Plays the three input frames every ``PERIOD_S``; ``hold`` names frames not to send."""
+    """Plays the three input frames every ``period_s``; ``hold`` names frames not to send."""
 
-    def __init__(self, bus: can.BusABC) -> None:
+    def __init__(self, bus: can.BusABC, period_s: float) -> None:
         super().__init__(daemon=True)
-        self.bus, self.codec = bus, load_codec()
+        self.bus, self.codec, self.period_s = bus, load_codec(), period_s
         self.hold: set[str] = set()
         self.stop = threading.Event()
         self.values = {"BODY_ACC": {"SprungAccZ_mps2": 0.5},
@@ -87,7 +91,7 @@ class SensorNode(threading.Thread):
                 with contextlib.suppress(can.CanError):
                     self.bus.send(can.Message(arbitration_id=ids[name], data=data, is_extended_id=False))
             k += 1
-            delay = t0 + k * PERIOD_S - time.monotonic()
+            delay = t0 + k * self.period_s - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             elif delay < -0.1:     # a stall: do not burst to catch up
@@ -138,7 +142,8 @@ def run_scenario(bus_yaml: str | Path, daemon_yaml: str | Path, start_daemon: Ca
     bus_config = load_bus_config(bus_yaml)
     out: dict[str, Any] = {"inputs": list(inputs)}
     node_bus, tester_bus, func_bus, obs_bus = (open_bus(bus_config) for _ in range(4))
-    node = SensorNode(node_bus)
+    contract_codec, _ = load_contract(load_daemon_config(daemon_yaml).network_path)
+    node = SensorNode(node_bus, max(PERIOD_S, *(contract_codec.frame(name).cycle_time_s or 0.0 for name in inputs)))
     observer = AngleObserver()
     for b in (node_bus, obs_bus):          # the node only sends; the observer reads the commands
         b.set_filters([{"can_id": observer.cmd_id, "can_mask": CAN_STD_MASK}])
