@@ -16,7 +16,7 @@ ARTIFACT       ?= $(OUT)/controller.json
 FIRMWARE_DIR   ?= $(OUT)/firmware
 FIRMWARE_DTYPE ?= float32
 
-.PHONY: demo test lint venv clean firmware
+.PHONY: demo test lint venv clean firmware secoc-key
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || \
@@ -31,7 +31,12 @@ $(CEXT): $(STAMP) $(CSRC)
 	$(BIN)/python -m dbc.ccodec build
 	@touch $(CEXT)
 
-venv: $(STAMP) $(CEXT)
+# The full car's SecOC development key at config/network_full.yaml's secoc.key_file: made once, mode
+# 0600, never committed (git would check it out world-readable, which the key loader refuses).
+secoc-key: $(STAMP)
+	@$(BIN)/savgs keygen --if-missing
+
+venv: $(STAMP) $(CEXT) secoc-key
 
 $(ARTIFACT): | $(STAMP)
 	$(BIN)/savgs synth --out $(ARTIFACT) --no-plots
@@ -43,10 +48,10 @@ firmware: $(STAMP) $(ARTIFACT)
 	$(BIN)/python -m firmware_model.cbuild $(FIRMWARE_DIR)
 
 # Closed-loop bump run, passive vs SAVGS: table on stdout, plot and JSON in $(OUT)/.
-demo: $(STAMP) $(CEXT)
+demo: $(STAMP) $(CEXT) secoc-key
 	$(BIN)/savgs demo --out $(OUT)
 
-test: $(STAMP) $(CEXT)
+test: $(STAMP) $(CEXT) secoc-key
 	@command -v systemd-analyze >/dev/null || { apt-get update -qq && apt-get install -y -qq systemd; }
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -m "not vcan"

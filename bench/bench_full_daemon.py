@@ -38,6 +38,7 @@ from daemon.main import load_daemon_config, load_network, make_control_laws  # n
 from dbc.bus import load_bus_config  # noqa: E402
 from dbc.busload import fd_frame_bits_worst_case  # noqa: E402
 from dbc.contract import resolve_network  # noqa: E402
+from dbc.secoc import load_secoc  # noqa: E402
 from sim_bridge.full_car_node import node_for_config  # noqa: E402
 from sim_bridge.node import load_sim_config  # noqa: E402
 
@@ -91,16 +92,17 @@ def main(argv: list[str] | None = None) -> int:
     q_node = node_for_config(load_sim_config(config_file("sim.yaml")), "bump")
     q_cycles = [q_node.advance(k * PERIOD_S) for k in range(args.cycles)]
     q_laws = make_control_laws(quarter_cfg, q_network)
+    secoc = load_secoc(codec, network)
     best: dict[str, float] = {}
     for _ in range(args.repeat):
         # fresh cores each round: the same state sequence every round
         runs = {"four_corner_daemon": _time_core(
-            EcuCore(full_cfg.ecu, codec, network, make_control_laws(full_cfg, network), rate_hz=full_cfg.rate_hz),
-            cycles)}
+            EcuCore(full_cfg.ecu, codec, network, make_control_laws(full_cfg, network), rate_hz=full_cfg.rate_hz,
+                    secoc=secoc), cycles)}
         per = 0.0
         for name, (ecu, net) in singles.items():
             law = {name: make_control_laws(full_cfg, net)[name]}
-            per += _time_core(EcuCore(ecu, codec, net, law, rate_hz=full_cfg.rate_hz), cycles)
+            per += _time_core(EcuCore(ecu, codec, net, law, rate_hz=full_cfg.rate_hz, secoc=secoc), cycles)
         runs["four_one_corner_daemons_sum"] = per
         runs["quarter_car_daemon"] = _time_core(
             EcuCore(quarter_cfg.ecu, q_codec, q_network, q_laws, rate_hz=quarter_cfg.rate_hz), q_cycles)

@@ -23,15 +23,15 @@ def _current_umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(path: str | Path, permissions: int | None = None) -> Iterator[Path]:
     """A temporary path beside ``path`` with the same suffix (so a writer that picks its format
     by the suffix picks the same one); on clean exit fsync it and rename it over ``path``, on
-    error remove it."""
+    error remove it. ``permissions``: the file mode (None: 0666 less the umask)."""
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=target.parent)
     os.close(fd)
-    os.chmod(tmp, _DEFAULT_MODE & ~_current_umask())  # mkstemp makes 0600; give the usual 0644
+    os.chmod(tmp, _DEFAULT_MODE & ~_current_umask() if permissions is None else permissions)  # mkstemp makes 0600
     try:
         yield Path(tmp)
         with open(tmp, "rb") as fh:
@@ -44,14 +44,14 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO]:
+def atomic_open(path: str | Path, mode: str = "w", permissions: int | None = None) -> Iterator[IO]:
     """Open a temporary file next to ``path``; on clean exit it replaces ``path`` (``atomic_path``)."""
-    with atomic_path(path) as tmp, open(tmp, mode) as fh:
+    with atomic_path(path, permissions) as tmp, open(tmp, mode) as fh:
         yield fh
 
 
-def write_text(path: str | Path, text: str) -> None:
-    with atomic_open(path, "w") as fh:
+def write_text(path: str | Path, text: str, permissions: int | None = None) -> None:
+    with atomic_open(path, "w", permissions) as fh:
         fh.write(text)
 
 

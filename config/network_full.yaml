@@ -40,6 +40,25 @@
 dbc: savgs_fd.dbc               # relative to the dbc package (dbc/savgs_fd.dbc)
 bus: bus_full.yaml              # relative to the config package: CAN FD, 1 / 5 Mbit/s
 
+# SecOC (dbc/secoc.py): SAVGS_CMD and the corner frames carry an 8-bit freshness value and a 24-bit
+# AES-128-CMAC in their reserved bytes; the ECU never uses a corner frame, nor a drive a command,
+# that fails it (counted, AuthFail bits in SAVGS_STATUS). Remove the section to send the reserved
+# bytes as 0 and check nothing.
+secoc:
+  # One key for the network, shared by the ECU and every corner unit. Relative paths are under the
+  # checkout. Development key: `make` creates it (`savgs keygen var/secoc_dev.key`, mode 0600) and
+  # it is never committed; a real vehicle provisions its own. A key file readable by group or others
+  # is refused.
+  key_file: var/secoc_dev.key
+  # Freshness value = the time base in ticks (DESIGN.md §6: one host clock in SIL/HIL). 1 ms = the
+  # control period: the 8 bits wrap every 256 ms, as the E2E counter does.
+  freshness_tick_s: 0.001
+  # How far a frame's freshness may be from its bus time: above the simulator's late bursts (up
+  # to ecu.validity.rate_burst_frames = 8 periods, config/daemon.yaml) and its scheduling delay,
+  # far below the 128 ms the 8 bits can name. A frame delayed longer fails (it would be stale anyway: the inputs
+  # time out after 3 ms).
+  acceptance_window_s: 0.02
+
 corners:
   FL:
     axle: front                 # design data of config/vehicle.yaml corners.front

@@ -52,6 +52,7 @@ from daemon.state import State, StateConfig
 from daemon.supervisor import Supervisor, SupervisorConfig
 from dbc.codec import Codec, DbcError
 from dbc.contract import Network
+from dbc.secoc import SecOc
 from firmware_model.vehicle import DEFAULT_ACTUATOR_PATH, load_max_sl_accel_rad_s2
 
 DEFAULT_SOURCE = "config/daemon.yaml"
@@ -94,9 +95,13 @@ class EcuCore:
 
     def __init__(self, config: EcuConfig, codec: Codec, network: Network, laws: Mapping[str, ControlLaw], *,
                  rate_hz: float, timing: StatusTimingSource | None = None, source: str = DEFAULT_SOURCE,
-                 exo_angle_deg: float | None = None, own_frames_echoed: bool = False) -> None:
+                 exo_angle_deg: float | None = None, own_frames_echoed: bool = False,
+                 secoc: SecOc | None = None) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(source, "rate_hz", f"must be a finite number > 0, got {rate_hz!r}")
+        if network.secoc is not None and secoc is None:   # fail closed: no unauthenticated ECU on it
+            raise ConfigError(network.source, "secoc", "the network authenticates its frames: the ECU needs "
+                              "its key (dbc.secoc.load_secoc)")
         check_ecu_wiring(config, codec, network, source)
         self.period_s = 1.0 / rate_hz
         rules = compile_rules(config.plausibility, codec, network, source)
@@ -104,7 +109,7 @@ class EcuCore:
                                  echoed=own_frames_echoed, echo_window_frames=config.own_frames.echo_window_frames)
         self.reader = InputAdapter(codec, network, config.inputs, config.validity,
                                    drive_fault_is_invalid=config.command.drive_fault_is_invalid, source=source,
-                                   rules=rules, own=self.own)
+                                   rules=rules, own=self.own, secoc=secoc)
         self.validity = self.reader.validity
         accel_rad_s2 = _max_accel(config.command, source)
         self.slew_step_rad_s = accel_rad_s2 * self.period_s
@@ -128,7 +133,7 @@ class EcuCore:
                                                         source))
             for c in network.corners)
         self.supervisor = Supervisor([c.axle for c in network.corners], config.supervisor)
-        self.writer = OutputAdapter(codec, network, self.reader.frames, timing)
+        self.writer = OutputAdapter(codec, network, self.reader.frames, timing, secoc)
         self.status_period_cycles = status_period_cycles(codec, network, rate_hz)
         self.exo_angle_rad = exo_rad
         self._cycle_index = 0

@@ -18,6 +18,11 @@ Per received frame (``ingest``, oldest first), in this order:
    so the alive-counter state is left alone.
 4. Timestamp: non-finite, later than the cycle time plus ``future_tolerance_s``, or older
    than the last CRC-good frame -> ``time`` fault.
+4a. SecOC, on the frames a network with ``secoc`` authenticates (``dbc.secoc.AuthCheck``): a MAC
+   that does not match the freshness value rebuilt from the bus time -> ``auth`` fault (forged,
+   replayed, or delayed past the acceptance window); an authentic frame whose freshness is not
+   newer than the last accepted one -> ``freshness`` fault (a replay inside the window). Before
+   the counter: the counter of an unauthenticated frame is not trusted either.
 5. Alive counter: the first frame after start, or after a silence longer than the
    timeout, only synchronises the counter and is not used (so a frozen counter is never
    used, not even once per restart). Afterwards the
@@ -65,6 +70,7 @@ from daemon.plausibility import CompiledRule, Reaction
 from dbc.codec import Codec
 from dbc.contract import CornerWiring, Network
 from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict, FrameRateCheck
+from dbc.secoc import AuthCheck, AuthVerdict, SecOc
 from firmware_model.step import ControlInputs
 
 INF = math.inf
@@ -96,16 +102,17 @@ class ValidityConfig:
 class InputState:
     """Validity state and last accepted values of one input frame."""
 
-    __slots__ = ("alive", "counter_faults", "crc_faults", "cycle_fault", "degraded", "discarded_cycles",
-                 "error_count", "faults", "format_faults", "frame_id", "frames_accepted", "frames_passed", "latched",
-                 "name", "pending", "pending_degraded", "pending_ts", "plaus_events", "plaus_faults", "range_faults",
-                 "rate", "rate_faults", "rules", "seen_timestamp_s", "signals", "stall_events", "time_faults",
-                 "timed_out", "timeout_events", "timeout_s", "timestamp_s", "valid", "window_counter", "window_crc",
-                 "window_drive", "window_format", "window_plaus", "window_range", "window_rate", "window_timeout")
+    __slots__ = ("alive", "auth", "auth_faults", "counter_faults", "crc_faults", "cycle_fault", "degraded",
+                 "discarded_cycles", "error_count", "faults", "format_faults", "frame_id", "frames_accepted",
+                 "frames_passed", "freshness_faults", "latched", "name", "pending", "pending_degraded", "pending_ts",
+                 "plaus_events", "plaus_faults", "range_faults", "rate", "rate_faults", "rules", "seen_timestamp_s",
+                 "signals", "stall_events", "time_faults", "timed_out", "timeout_events", "timeout_s", "timestamp_s",
+                 "valid", "window_auth", "window_counter", "window_crc", "window_drive", "window_format",
+                 "window_plaus", "window_range", "window_rate", "window_timeout")
 
     def __init__(self, name: str, frame_id: int, timeout_s: float, max_delta_counter: int,
                  counter_modulo: int, rate: FrameRateCheck | None = None,
-                 rules: tuple[CompiledRule, ...] = ()) -> None:
+                 rules: tuple[CompiledRule, ...] = (), auth: AuthCheck | None = None) -> None:
         self.name = name
         self.frame_id = frame_id
         self.timeout_s = timeout_s
@@ -115,6 +122,7 @@ class InputState:
         self.alive = AliveCounterCheck(max_delta_counter, counter_modulo)
         self.rate = rate
         self.rules = rules
+        self.auth = auth
         self.pending: dict[str, float] | None = None    # this cycle's newest frame that passed every check
         self.pending_ts = math.nan
         self.pending_degraded = False
@@ -130,20 +138,24 @@ class InputState:
         self.faults = 0
         self.format_faults = self.crc_faults = self.time_faults = self.counter_faults = self.range_faults = 0
         self.rate_faults = self.plaus_faults = self.plaus_events = 0
+        self.auth_faults = self.freshness_faults = 0
         self.timeout_events = self.stall_events = 0
         # "happened since the last status frame" flags (SAVGS_STATUS / SAVGS_DIAG fault bits)
         self.window_timeout = self.window_crc = self.window_counter = self.window_range = False
         self.window_format = self.window_rate = self.window_plaus = self.window_drive = False
+        self.window_auth = False
 
     def clear_window(self) -> None:
         self.window_timeout = self.window_crc = self.window_counter = self.window_range = False
         self.window_format = self.window_rate = self.window_plaus = self.window_drive = False
+        self.window_auth = False
 
     def counts(self) -> dict[str, Any]:
         return {"accepted": self.frames_accepted, "passed": self.frames_passed, "faults": self.faults,
                 "format": self.format_faults, "crc": self.crc_faults, "time": self.time_faults,
                 "counter": self.counter_faults, "range": self.range_faults, "rate": self.rate_faults,
                 "plausibility": self.plaus_faults, "plausibility_events": self.plaus_events,
+                "auth": self.auth_faults, "freshness": self.freshness_faults,
                 "discarded_cycles": self.discarded_cycles, "timeouts": self.timeout_events,
                 "own_stall_timeouts": self.stall_events, "latched": self.latched, "valid": self.valid}
 
@@ -154,7 +166,7 @@ class InputValidity:
     def __init__(self, codec: Codec, inputs: Mapping[str, InputConfig], config: ValidityConfig,
                  source: str = "<daemon config>", field: str = "ecu.inputs",
                  rules: Mapping[str, tuple[CompiledRule, ...]] | None = None,
-                 own: OwnFrameWatch | None = None) -> None:
+                 own: OwnFrameWatch | None = None, secoc: SecOc | None = None) -> None:
         self._codec = codec
         self._config = config
         states = []
@@ -169,7 +181,9 @@ class InputValidity:
             states.append(InputState(name, spec.frame_id, cfg.timeout_periods * spec.cycle_time_s,
                                      config.max_delta_counter, spec.e2e.counter_modulo,
                                      FrameRateCheck(spec.cycle_time_s, config.rate_burst_frames),
-                                     (rules or {}).get(name, ())))
+                                     (rules or {}).get(name, ()),
+                                     secoc.check(spec.frame_id) if secoc and spec.frame_id in secoc.frame_ids
+                                     else None))
         if not states:
             raise ConfigError(source, field, "no input frames configured")
         self.inputs: tuple[InputState, ...] = tuple(states)
@@ -222,6 +236,17 @@ class InputValidity:
             state.time_faults += 1
             self._fault(state)
             return False
+        auth = state.auth
+        if auth is not None:
+            verdict_auth = auth.check(msg.data, timestamp_s)
+            if verdict_auth is not AuthVerdict.OK:
+                if verdict_auth is AuthVerdict.MAC_FAIL:
+                    state.auth_faults += 1
+                else:
+                    state.freshness_faults += 1
+                state.window_auth = True
+                self._fault(state)
+                return False
         gap_s = timestamp_s - state.seen_timestamp_s
         state.seen_timestamp_s = timestamp_s
         if gap_s > state.timeout_s:
@@ -373,8 +398,8 @@ class InputAdapter:
     def __init__(self, codec: Codec, network: Network, inputs: Mapping[str, InputConfig],
                  validity: ValidityConfig, *, drive_fault_is_invalid: bool, source: str,
                  rules: Mapping[str, tuple[CompiledRule, ...]] | None = None,
-                 own: OwnFrameWatch | None = None) -> None:
-        self.validity = InputValidity(codec, inputs, validity, source, "ecu.inputs", rules, own)
+                 own: OwnFrameWatch | None = None, secoc: SecOc | None = None) -> None:
+        self.validity = InputValidity(codec, inputs, validity, source, "ecu.inputs", rules, own, secoc)
         self._readers = tuple(_CornerReader(c, self.validity.by_name) for c in network.corners)
         self._drive_fault_invalid = drive_fault_is_invalid
         self.ingest = self.validity.ingest

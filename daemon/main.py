@@ -87,6 +87,7 @@ from dbc.busload import bus_load
 from dbc.codec import Codec
 from dbc.contract import DEFAULT_NETWORK_PATH, Network, control_rate_hz, load_contract
 from dbc.logs import FrameRecorder, LogFormatError, RunFiles, build_meta, check_log_suffix, write_meta
+from dbc.secoc import load_secoc
 
 DEFAULT_CONFIG_PATH = config_file("daemon.yaml")
 FACTORY_SEPARATOR = ":"
@@ -292,6 +293,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
         check_record_path(record_path)
     config = load_daemon_config(config_path)
     codec, network = load_network(config)
+    secoc = load_secoc(codec, network)   # a missing or loose key file stops here, before anything runs
     dbc_path = network.dbc_path
     bus_config = load_bus_config(bus_config_path)
     load = check_bus_load(config, bus_config, codec.database)
@@ -301,7 +303,8 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     laws = control_law_factory(config) if control_law_factory else make_control_laws(config, network, source)
     timing = CycleTiming(config.timing, tuple(config.ecu.inputs))
     core = EcuCore(config.ecu, cycle_codec, network, laws, rate_hz=config.rate_hz, timing=timing, source=source,
-                   exo_angle_deg=exo_angle_deg, own_frames_echoed=echoes_own_frames(bus_config))
+                   exo_angle_deg=exo_angle_deg, own_frames_echoed=echoes_own_frames(bus_config),
+                   secoc=secoc)
     service = _open_service(config, bus_config)
     if len(network.corners) > 1:   # a vehicle: each corner's own sensor-to-command latency too
         ids = {c.name: {codec.frame(f).frame_id for f in c.input_frames} for c in network.corners}

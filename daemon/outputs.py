@@ -8,7 +8,9 @@ frame (set when it happened since the last status frame), the clamp flag and the
 figures of the last window, saturated to their DBC range; the ECU's own causes (DriveFault,
 Masquerade, Overrun, OwnStall) and the inputs' FormatFail/RateFail/PlausFail bits go in the
 status frame or, where the contract has one (classic CAN: no room), its diagnosis frame sent
-right after it. Every frame goes through one ``dbc.e2e.E2ESender`` (alive counters per frame).
+right after it; a network with SecOC has an AuthFail bit per authenticated input frame. Every frame
+goes through one ``dbc.e2e.E2ESender`` (alive counters per frame; with SecOC, the freshness values
+and authenticators of ``dbc.secoc``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from daemon.timing import NO_STATUS_TIMING, StatusTiming
 from dbc.codec import Codec
 from dbc.contract import STATUS_TIMING_SIGNALS, Network
 from dbc.e2e import E2ESender
+from dbc.secoc import SecOc
 
 SIG_WAKE_P99, SIG_WAKE_MAX, SIG_S2C_P99, SIG_OVERRUNS = STATUS_TIMING_SIGNALS
 
@@ -40,8 +43,8 @@ class OutputAdapter:
     """``CornerCommand``s in, command and status frames out (module docstring)."""
 
     def __init__(self, codec: Codec, network: Network, inputs: Sequence[InputState],
-                 timing: StatusTimingSource | None) -> None:
-        self._sender = E2ESender(codec)
+                 timing: StatusTimingSource | None, secoc: SecOc | None = None) -> None:
+        self._sender = E2ESender(codec, secoc.sender() if secoc is not None else None)
         self._timing = timing
         self._frames = {f: dict.fromkeys(codec.frames[f].signal_names, 0) for f in network.command_frames}
         self._frame_items = tuple(self._frames.items())
@@ -61,6 +64,8 @@ class OutputAdapter:
         self._cause_bits = tuple((s, tuple((frames[r.frame], r.signal) for r in layout.cause_bits[s.name]))
                                  for s in inputs)
         self._ecu_bits = tuple((frames[r.frame], r.signal) for r in layout.ecu_bits.values())
+        self._auth_bits = tuple((s, frames[layout.auth_bits[s.name].frame], layout.auth_bits[s.name].signal)
+                                for s in inputs if s.name in layout.auth_bits)
         self._last_overruns = 0
         ranges = codec.frames[layout.frame].ranges
         self._status_max = {sig: ranges[sig][1] for sig in (SIG_WAKE_P99, SIG_WAKE_MAX, SIG_S2C_P99)}
@@ -95,6 +100,8 @@ class OutputAdapter:
             st[crc] = int(inp.window_crc)
             st[counter] = int(inp.window_counter)
             st[rng] = int(inp.window_range)
+        for inp, auth_d, auth in self._auth_bits:   # before the cause loop clears the window
+            auth_d[auth] = int(inp.window_auth)
         for inp, ((fmt_d, fmt), (rate_d, rate), (plaus_d, plaus)) in self._cause_bits:
             fmt_d[fmt] = int(inp.window_format)
             rate_d[rate] = int(inp.window_rate)

@@ -6,8 +6,10 @@ codec, and give daemon, simulator and replay the same typed table — corners (F
 the quarter car is one) with their axle and their input, command and drive-status signals,
 the ECU's input and output frames, the status frame's layout (and its diagnosis frame where the
 status frame has no room for every cause bit) (and, where the file has it,
-each corner's state signal), and the bus config the network runs on (``bus:``, a file of the
-config package; absent: config/bus.yaml). Nothing else names a frame or signal. A wrong
+each corner's state signal), the bus config the network runs on (``bus:``, a file of the
+config package; absent: config/bus.yaml) and, where the network authenticates its frames
+(``secoc:``, ``dbc.secoc``), the key file and freshness time base with each authenticated input
+frame's AuthFail status bit. Nothing else names a frame or signal. A wrong
 reference is one ``ConfigError`` line naming the file and the field.
 """
 
@@ -20,7 +22,8 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 from common.config import ConfigError, load_yaml
-from common.paths import config_file
+from common.paths import config_file, resolve_portable
+from dbc.secoc import SecOcConfig
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -39,6 +42,8 @@ DRIVE_STATUS_ROLES = ("sl_speed_rad_s", "enabled", "torque_limited", "power_limi
 FAULT_PREFIXES = ("Timeout", "CrcFail", "CounterFail", "RangeFail")
 # Per input frame, beside FAULT_PREFIXES: in the status frame or its diagnosis frame.
 CAUSE_PREFIXES = ("FormatFail", "RateFail", "PlausFail")
+# Per authenticated input frame of a network with ``secoc``: a MAC or freshness failure.
+AUTH_PREFIX = "AuthFail"
 # The ECU's own fault causes, one bit each for the whole network.
 ECU_CAUSE_SIGNALS = ("DriveFault", "Masquerade", "Overrun", "OwnStall")
 STATUS_TIMING_SIGNALS = ("WakeLateP99_us", "WakeLateMax_us", "SensorToCmdP99_us", "OverrunCount")
@@ -71,6 +76,7 @@ class _NetworkFile:
     corners: dict[str, _CornerFile]
     status: _StatusFile
     bus: str = DEFAULT_BUS_FILE
+    secoc: SecOcConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -112,6 +118,7 @@ class StatusLayout:
     cause_bits: Mapping[str, tuple[SignalRef, ...]] = field(default_factory=lambda: MappingProxyType({}))
     ecu_bits: Mapping[str, SignalRef] = field(default_factory=lambda: MappingProxyType({}))
     diag_frame: str | None = None    # a second status frame, sent right after the first (classic CAN: no room)
+    auth_bits: Mapping[str, SignalRef] = field(default_factory=lambda: MappingProxyType({}))  # frame -> AuthFail
 
     @property
     def frames(self) -> tuple[str, ...]:
@@ -127,6 +134,8 @@ class Network:
     corners: tuple[CornerWiring, ...]
     status: StatusLayout
     bus_path: Path = DEFAULT_BUS_PATH
+    secoc: SecOcConfig | None = None     # None: no frame is authenticated
+    secoc_key_path: Path | None = None   # the key file ``secoc.key_file`` names
 
     @property
     def input_frames(self) -> tuple[str, ...]:
@@ -236,14 +245,24 @@ def resolve_network(codec: Codec, path: str | Path = DEFAULT_NETWORK_PATH) -> Ne
     cause_bits = {frame: tuple(status_bit(f"{p}{suffix}", f"status.input_suffix.{frame}") for p in CAUSE_PREFIXES)
                   for frame, suffix in st.input_suffix.items()}
     ecu_bits = {n: status_bit(n, "status.diag_frame" if st.diag_frame else "status.frame") for n in ECU_CAUSE_SIGNALS}
+    auth_bits = {}
+    key_path = None
+    if raw.secoc is not None:
+        command_frames = tuple(dict.fromkeys(ref.frame for c in corners for ref in c.command.values()))
+        authenticated = [f for f in (*command_frames, *inputs) if codec.frames[f].secoc_reserved is not None]
+        if not authenticated:
+            raise ConfigError(source, "secoc", f"no command or input frame of {codec.source} reserves SecOC bytes")
+        auth_bits = {f: status_bit(f"{AUTH_PREFIX}{st.input_suffix[f]}", f"status.input_suffix.{f}")
+                     for f in inputs if codec.frames[f].secoc_reserved is not None}
+        key_path = resolve_portable(raw.secoc.key_file)
     layout = StatusLayout(st.frame, _ref(st.state, codec, source, "status.state"),
                           _ref(st.cmd_clamped, codec, source, "status.cmd_clamped"), MappingProxyType(bits),
                           MappingProxyType(corner_state), MappingProxyType(cause_bits), MappingProxyType(ecu_bits),
-                          st.diag_frame)
+                          st.diag_frame, MappingProxyType(auth_bits))
     bus_path = config_file(raw.bus)
     if not bus_path.is_file():
         raise ConfigError(source, "bus", f"no bus config {bus_path}")
-    return Network(source, _dbc_path(raw.dbc), tuple(corners), layout, bus_path)
+    return Network(source, _dbc_path(raw.dbc), tuple(corners), layout, bus_path, raw.secoc, key_path)
 
 
 RATE_RTOL = 1e-9

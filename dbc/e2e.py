@@ -14,7 +14,8 @@ data IDs (tests/test_dbc.py, tests/test_fd_wire.py).
   (``compute_profile5_crc`` with offset 0, the only one cantools implements). The data ID is
   the same for every counter value.
 - ``E2ESender``: owns one alive counter per frame it sends; ``encode`` builds the frame with
-  the current counter and advances it modulo the frame's profile (16 or 256).
+  the current counter and advances it modulo the frame's profile (16 or 256); given a
+  ``dbc.secoc.AuthSender``, it also authenticates the frames the network's SecOC covers.
 - ``AliveCounterCheck``: the receiver's counter state for one frame. After a sync, the step
   ``(counter - last) mod M`` (M = 16 or 256) must be 1..``max_delta``; 0 is a repeated (frozen)
   frame, a larger jump a wrong sequence (resynchronises on it). Whether the first frame after
@@ -40,6 +41,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping
 
     from dbc.codec import Codec
+    from dbc.secoc import AuthSender
 
 # Profile 2 layout (the names the quarter car's code uses).
 CRC_BYTE = 0
@@ -152,20 +154,27 @@ def lost_between(previous: int, counter: int, modulo: int = COUNTER_MODULO) -> i
 
 
 class E2ESender:
-    """Alive counters of the frames one node sends (all start at 0)."""
+    """Alive counters of the frames one node sends (all start at 0); with ``auth``, the SecOC
+    freshness values and authenticators of the frames ``auth`` covers."""
 
-    __slots__ = ("_codec", "_counters", "_modulo")
+    __slots__ = ("_auth_frames", "_codec", "_counters", "_modulo", "auth")
 
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, auth: AuthSender | None = None) -> None:
         self._codec = codec
         self._counters: dict[str, int] = {}
         self._modulo = {name: spec.e2e.counter_modulo for name, spec in codec.frames.items()}
+        self.auth = auth
+        self._auth_frames = frozenset(name for name, spec in codec.frames.items()
+                                      if auth is not None and auth.covers(spec.frame_id))
 
     def encode(self, frame: str, signals: Mapping[str, float], timestamp_s: float) -> can.Message:
         """Frame ``frame`` with the next counter (``codec.encode``'s errors pass through; the
         counter advances only when the frame was built, modulo the frame's profile)."""
         counter = self._counters.get(frame, 0)
         msg = self._codec.encode(frame, signals, counter, timestamp_s)
+        auth = self.auth
+        if auth is not None and frame in self._auth_frames:
+            msg.data = bytearray(auth.protect(msg.arbitration_id, bytes(msg.data), timestamp_s))
         self._counters[frame] = (counter + 1) % self._modulo[frame]
         return msg
 

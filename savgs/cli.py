@@ -57,6 +57,7 @@ COMMANDS = (
     Command("export-mf4", "savgs.commands.export_mf4",
             "a daemon-side (or SIL) log as ASAM MDF 4: raw frames, DBC, internal signals with units"),
     Command("campaign", "savgs.commands.campaign", "run a campaign file (sweeps, spread, fleet replay) on Dask"),
+    Command("keygen", "savgs.commands.keygen", "create the SecOC key file of a network (mode 0600)"),
 )
 
 

@@ -25,6 +25,7 @@ from daemon.ecu import EcuCore
 from daemon.main import DaemonConfig, ecu_codec
 from dbc.codec import Codec
 from dbc.contract import resolve_network
+from dbc.secoc import load_secoc
 from firmware_model.c_law import as_firmware
 from firmware_model.step import FirmwareController
 from savgs import progress
@@ -76,7 +77,7 @@ def run_sil(node: SimNode | FullCarNode, daemon_cfg: DaemonConfig, codec: Codec,
         one = as_firmware(law, build)
         laws = {c.name: one for c in network.corners}
     ecu = EcuCore(daemon_cfg.ecu, ecu_codec(daemon_cfg, codec), network, laws, rate_hz=daemon_cfg.rate_hz,
-                  exo_angle_deg=exo_angle_deg)
+                  exo_angle_deg=exo_angle_deg, secoc=load_secoc(codec, network))
     channel = f"savgs-sil-{uuid.uuid4().hex}"  # private channel: runs in one process never meet
     options = {"interface": "virtual", "channel": channel, "preserve_timestamps": True,
                "receive_own_messages": False}

@@ -12,6 +12,11 @@ the modes of ``follow_modes`` and holds (zero speed) otherwise. Watchdog: no val
 ``watchdog_timeout_s`` (from the last valid frame's timestamp) -> zero speed, the SAVGS
 fail-safe (paper §1: the SL holds its angle); until the first valid command the drive holds too.
 
+Authenticated commands (a network with SecOC, ``dbc.secoc``): a command frame whose MAC does not
+match, or whose freshness is not newer than the last accepted one, is rejected before anything else
+looks at it (``auth``, ``freshness``): a forged or replayed command never acts and does not use up
+the command's rate budget.
+
 Spoofed commands: a second sender of the command frame with a valid CRC and its own counter
 passes E2E on its own. The drive therefore also checks the command frame's rate
 (``dbc.e2e.FrameRateCheck``: one per GenMsgCycleTime, a burst of ``rate_burst_frames``) and
@@ -32,9 +37,10 @@ from common.config import ConfigError, bounded
 from dbc.codec import Codec
 from dbc.contract import CornerWiring, SignalRef
 from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict, FrameRateCheck
+from dbc.secoc import AuthVerdict, SecOc
 
 GRID_TOL_STEPS = 1e-6  # float slack, in plant steps, when an instant is mapped onto the step grid
-REJECT_REASONS = ("error", "crc", "range", "counter_repeated", "counter_sequence", "rate")
+REJECT_REASONS = ("error", "crc", "auth", "freshness", "range", "counter_repeated", "counter_sequence", "rate")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,7 +67,8 @@ class _Pending:
 class DriveLink:
     """Command reception, counter check and watchdog of one corner's drive (module docstring)."""
 
-    def __init__(self, codec: Codec, wiring: CornerWiring, params: DriveCommandParams, dt_s: float) -> None:
+    def __init__(self, codec: Codec, wiring: CornerWiring, params: DriveCommandParams, dt_s: float,
+                 secoc: SecOc | None = None) -> None:
         self.codec = codec
         self.params = params
         self.dt_s = dt_s
@@ -73,6 +80,7 @@ class DriveLink:
         if not spec.cycle_time_s:
             raise ConfigError(codec.source, f"{spec.name}.GenMsgCycleTime", "missing: the drive's rate check needs it")
         self._rate = FrameRateCheck(spec.cycle_time_s, params.rate_burst_frames)
+        self.auth = secoc.check(spec.frame_id) if secoc is not None and spec.frame_id in secoc.frame_ids else None
         self._clean_streak = params.recover_commands
         self.fault_holds = 0
         self._pending: list[_Pending] = []
@@ -95,11 +103,16 @@ class DriveLink:
                 self.ignored_frames += 1
                 continue
             self.received_commands += 1
+            t_c = float(msg.timestamp)
+            if decoded.error is None and decoded.crc_ok and self.auth is not None:
+                verdict = self.auth.check(msg.data, t_c)
+                if verdict is not AuthVerdict.OK:
+                    self.rejected["auth" if verdict is AuthVerdict.MAC_FAIL else "freshness"] += 1
+                    continue
             if not decoded.usable:
                 reason = "error" if decoded.error else ("crc" if not decoded.crc_ok else "range")
                 self.rejected[reason] += 1
                 continue
-            t_c = float(msg.timestamp)
             step = math.ceil(t_c / self.dt_s - GRID_TOL_STEPS)
             sig = decoded.signals
             batch.append(_Pending(step, t_c, int(decoded.counter), int(sig[self._mode_ref.signal]),

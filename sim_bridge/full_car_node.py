@@ -34,11 +34,12 @@ from common.config import ConfigError
 from dbc.codec import Codec, load_codec
 from dbc.contract import Network, control_rate_hz, network_dbc_path, resolve_network
 from dbc.e2e import E2ESender
+from dbc.secoc import SecOc, load_secoc
 from firmware_model.full_car import FullCarDesign, load_full_car
 from sim_bridge import actuator as act
 from sim_bridge import full_car_plant as fc
 from sim_bridge import plant
-from sim_bridge.drive_link import DriveCommandParams
+from sim_bridge.drive_link import DriveCommandParams, DriveLink
 from sim_bridge.full_car_roads import FullCarInputs, full_car_inputs, scenario_names
 from sim_bridge.node import MAX_PLANT_STEP_S, CornerPort, GridNode, SimConfig, due_order
 from sim_bridge.sensors import SensorsConfig, corner_sensor_seed, load_sensors, make_sensors
@@ -90,7 +91,7 @@ class FullCarNode(GridNode):
     def __init__(self, car: FullCarDesign, actuator: act.ActuatorParams, inputs: FullCarInputs,
                  sensors: SensorsConfig, codec: Codec, drive: DriveCommandParams, network: Network, *,
                  limit_set: str | None = None, theta_e_offset_deg: float | None = None,
-                 sensor_seed: int | None = None) -> None:
+                 sensor_seed: int | None = None, secoc: SecOc | None = None) -> None:
         if not 0.0 < inputs.dt_s <= MAX_PLANT_STEP_S:
             raise ValueError(f"plant step {inputs.dt_s} s: must be in (0, {MAX_PLANT_STEP_S}] s (DESIGN §3)")
         names = [c.name for c in car.corners]
@@ -98,6 +99,9 @@ class FullCarNode(GridNode):
         if sorted(wired) != sorted(names):
             raise ConfigError(network.source, "corners", f"the full-car node plays the car's corners "
                               f"{', '.join(names)}; the network has {', '.join(wired) or 'none'}")
+        if network.secoc is not None and secoc is None:   # fail closed, as the ECU
+            raise ConfigError(network.source, "secoc", "the network authenticates its frames: the corner units "
+                              "need its key (dbc.secoc.load_secoc)")
         self.car = car
         self.inputs = inputs
         self.codec = codec
@@ -125,13 +129,13 @@ class FullCarNode(GridNode):
         self.ports = tuple(
             CornerPort(codec, wired[c.name], drive, self.dt_s,
                        make_sensors(sensors, corner_sensor_seed(c.sensor_stream, sensor_seed)), sensors,
-                       c.design.theta_sl_min0_rad, self.setup.dv[i])
+                       c.design.theta_sl_min0_rad, self.setup.dv[i], secoc)
             for i, c in enumerate(car.corners))
         self._index = {id(p): i for i, p in enumerate(self.ports)}
         self._links = tuple(p.link for p in self.ports)
         self._command_ids = frozenset(codec.frame(f).frame_id for f in network.command_frames)
         self.ignored_frames = 0   # received frames that are no command frame (never decoded)
-        self._sender = E2ESender(codec)
+        self._sender = E2ESender(codec, secoc.sender() if secoc is not None else None)
         self._schedules = [s for p in self.ports for s in p.schedules]
         self._entries = due_order(codec, self.ports)
         periods = {s.period_s for s in self._schedules}
@@ -139,6 +143,10 @@ class FullCarNode(GridNode):
             raise ConfigError(network.source, "corners", f"every corner frame must share one sample grid, got "
                               f"periods {sorted(periods)} s")
         self._warm_up()
+
+    @property
+    def drive_links(self) -> tuple[DriveLink, ...]:
+        return self._links
 
     def _receive(self, received: Sequence[can.Message]) -> None:
         """Every drive sees every command frame and keeps its own corner's command; the rest
@@ -235,7 +243,7 @@ def full_node_from_config(config: SimConfig, scenario: str, duration_s: float | 
     inputs = full_car_inputs(car, files.scenarios, scenario, config.plant_step_s, duration_s, road_seed)
     seed = road_seed if sensor_seed is None else sensor_seed
     return FullCarNode(car, act.load_actuator(files.actuator), inputs, sensors, codec, config.drive, network,
-                       sensor_seed=seed, limit_set=limit_set)
+                       sensor_seed=seed, limit_set=limit_set, secoc=load_secoc(codec, network))
 
 
 def node_for_config(config: SimConfig, scenario: str, duration_s: float | None = None, **kw: Any) -> Any:

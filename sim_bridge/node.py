@@ -44,6 +44,7 @@ from common.units import TWO_PI
 from dbc.codec import Codec, load_codec
 from dbc.contract import CornerWiring, control_rate_hz, network_dbc_path, resolve_network
 from dbc.e2e import E2ESender
+from dbc.secoc import SecOc
 from firmware_model.vehicle import CornerDesign, corner_design, load_vehicle
 from sim_bridge import actuator as act
 from sim_bridge import plant
@@ -163,6 +164,20 @@ class GridNode(ABC):
     @property
     def frames_sent(self) -> dict[str, int]:
         return {s.frame: s.sent for s in self._schedules}
+
+    @property
+    @abstractmethod
+    def drive_links(self) -> tuple[DriveLink, ...]:
+        """Every corner's command receiver."""
+
+    def set_time_base(self, epoch_s: float) -> None:
+        """Virtual time + ``epoch_s`` is the network's time base (HIL: the wall-clock time of virtual
+        0): the SecOC freshness of the frames sent and received is counted on it (``dbc.secoc``)."""
+        if self._sender.auth is not None:
+            self._sender.auth.offset_s = epoch_s
+        for link in self.drive_links:
+            if link.auth is not None:
+                link.auth.offset_s = epoch_s
 
     def next_frame_time_s(self) -> float | None:
         """Earliest sample instant not yet sent, or None when no frame is left in the run."""
@@ -302,6 +317,10 @@ class SimNode(GridNode):
             self._peek_k = k
         return self._peek, self.link.live
 
+    @property
+    def drive_links(self) -> tuple[DriveLink, ...]:
+        return (self.link,)
+
     def _receive(self, received: Sequence[can.Message]) -> None:
         self.link.receive(received)
 
@@ -326,9 +345,9 @@ class CornerPort:
 
     def __init__(self, codec: Codec, wiring: CornerWiring, drive: DriveCommandParams, dt_s: float,
                  models: Mapping[str, Sensor], sensors: SensorsConfig, theta_sl_min0_rad: float,
-                 dv: np.ndarray) -> None:
+                 dv: np.ndarray, secoc: SecOc | None = None) -> None:
         self.wiring = wiring
-        self.link = DriveLink(codec, wiring, drive, dt_s)
+        self.link = DriveLink(codec, wiring, drive, dt_s, secoc)
         self._theta_min0_rad = theta_sl_min0_rad
         self._dv = dv
         by_frame: dict[str, dict[str, str]] = {}

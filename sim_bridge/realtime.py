@@ -91,6 +91,7 @@ def run_realtime(node: SimNode, bus: can.BusABC, duration_s: float, rt: Realtime
     if align_to_grid:  # virtual 0 on the wall-clock grid (sensor instants on it too)
         t0_mono = grid_start_monotonic_s(t0_mono, align_grid_s)
     epoch_of_v0 = t0_mono + realtime_offset_ns() / NS_PER_S
+    node.set_time_base(epoch_of_v0)   # SecOC freshness on the bus's clock, as the ECU counts it
     wall_start = time.monotonic()
     cpu_start = time.process_time()
     with stop_on_signals(signalled):

@@ -4,8 +4,10 @@ network namespace made by the launcher, every frame recorded by python-can's can
 checked afterwards, per corner.
 
 Faults: the simulator killed and restarted; one corner's sensor node silent; one corner's CRC
-broken. The checks read the daemon's own consumption-order log (``daemon --record``: every command
-it sent, every frame it drained), not the bus recorder's, which loses frames on a loaded machine.
+broken; one corner's SecOC MAC forged; one corner's frames replayed from 256 frames earlier (CRC,
+MAC and alive counter valid: only the freshness can tell). The checks read the daemon's own
+consumption-order log (``daemon --record``: every command it sent, every frame it drained), not the
+bus recorder's, which loses frames on a loaded machine.
 "SAFE within 10 ms" is checked as a number of daemon cycles (one SAVGS_CMD per cycle),
 never against the wall clock; recovery as at least 90 % of the debounce in commands.
 """
@@ -24,6 +26,7 @@ import can
 import pytest
 
 from dbc.contract import FULL_NETWORK_PATH, load_contract
+from dbc.secoc import AuthCheck, AuthVerdict, load_secoc
 from firmware_model.full_car import load_full_car
 from savgs import full_car_mil as fcm
 from savgs.hil import run_hil
@@ -33,13 +36,14 @@ from tests.conftest import CONFIG, REPO
 from tests.test_full_car import _full_car_copy, axle_artifacts  # noqa: F401  (the module fixture)
 
 pytestmark = pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare")
-INJECTOR = Path(__file__).resolve().parent / "hil_full_injector.py"
 CYCLE_S = 1e-3
 SAFE_WITHIN_CYCLES = 10        # issue 12: SAFE within 10 ms at 1 kHz
 RECOVER_DEBOUNCE_CYCLES = 100  # config/daemon.yaml ecu.state.recover_debounce_cycles
 CODEC, NETWORK = load_contract(FULL_NETWORK_PATH)
 CORNERS = [c.name for c in NETWORK.corners]
 MODES = CODEC.choices(NETWORK.command_frames[0], NETWORK.corners[0].command["mode"].signal)
+SECOC = load_secoc(CODEC, NETWORK)
+AUTH_FAULTS = ("mac", "replay")
 
 
 def _request(tmp_path: Path, artifacts: dict[str, str], domain: str | None = None, **kw):
@@ -72,6 +76,11 @@ def _corner_frames(log: Path, corner: str) -> list[can.Message]:
     return [m for m in can.LogReader(str(log)) if m.arbitration_id == fid and m.is_rx]
 
 
+def _authentic(msg: can.Message, check: AuthCheck) -> bool:
+    """Whether the frame passes SecOC at its bus time (``check``: the corner frame's state, in order)."""
+    return CODEC.decode(msg).crc_ok and check.check(msg.data, msg.timestamp) is AuthVerdict.OK
+
+
 def _check_fault(cmds, t_first_bad: float, t_end_bad: float, held: set[str]) -> None:
     """SAFE within 10 cycles for the held corners, zero speed through the fault; the others run on;
     every corner ACTIVE again after the debounce."""
@@ -96,20 +105,25 @@ def _check_fault(cmds, t_first_bad: float, t_end_bad: float, held: set[str]) -> 
 
 @pytest.mark.parametrize(("fault", "domain", "held"), [("silent", "corner", {"FR"}),
                                                        ("crc", "axle", {"RL", "RR"}),
-                                                       ("silent", "vehicle", set(CORNERS))])
+                                                       ("silent", "vehicle", set(CORNERS)),
+                                                       ("mac", "corner", {"FL"}),
+                                                       ("replay", "corner", {"RR"})])
 def test_one_corner_fault_on_the_bus(tmp_path, axle_artifacts, fault, domain, held):  # noqa: F811
     corner = sorted(held)[0] if len(held) < len(CORNERS) else "FL"
     start_s, end_s = 1.0, 1.5           # after every corner's first ACTIVE command
-    template = (sys.executable, str(INJECTOR), "{bus_yaml}", "60.0", fault, corner, repr(start_s), repr(end_s))
+    template = (sys.executable, "-m", "savgs.bench.full_fault_injector", "{bus_yaml}", "60.0", fault, corner,
+                repr(start_s), repr(end_s))
     run = run_hil(_request(tmp_path, axle_artifacts, domain, sim_cmd_template=template))
     cmds = _commands(run.daemon_record_path)
     frames = _corner_frames(run.daemon_record_path, corner)
+    check = SECOC.check(CODEC.frame(NETWORK.corner(corner).input_frames[0]).frame_id)
     if fault == "silent":
         gap, t_last = max((b.timestamp - a.timestamp, a.timestamp) for a, b in itertools.pairwise(frames))
         assert gap > 0.4, "the injector left no gap"
         t_first, t_end = t_last + CYCLE_S, t_last + gap
     else:
-        bad = [m.timestamp for m in frames if not CODEC.decode(m).crc_ok]
+        bad = [m.timestamp for m in frames if not _authentic(m, check)] if fault in AUTH_FAULTS else [
+            m.timestamp for m in frames if not CODEC.decode(m).crc_ok]
         assert bad, "the injector sent no bad frame"
         t_first, t_end = bad[0], bad[-1]
     assert any(all(m[c][0] == "ACTIVE" for c in CORNERS) for t, m in cmds if t < t_first), "never ACTIVE before"
@@ -117,7 +131,7 @@ def test_one_corner_fault_on_the_bus(tmp_path, axle_artifacts, fault, domain, he
     summary = run.daemon_summary
     assert summary["ecu"]["internal_faults"] == 0 and summary["loop_faults"] == 0
     inputs = summary["ecu"]["inputs"][NETWORK.corner(corner).input_frames[0]]
-    assert inputs["timeouts" if fault == "silent" else "crc"] > 0
+    assert inputs[{"silent": "timeouts", "crc": "crc"}.get(fault, "auth")] > 0
 
 
 def test_kill_and_restart_the_full_car_simulator(tmp_path, axle_artifacts):  # noqa: F811

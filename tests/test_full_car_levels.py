@@ -12,6 +12,8 @@ import pytest
 
 from daemon.main import load_daemon_config
 from dbc.contract import FULL_NETWORK_PATH, load_contract
+from dbc.e2e import E2ESender
+from dbc.secoc import load_secoc
 from savgs import full_car_mil as fcm
 from savgs.runners.full_car import CornerFault, FullLevelRequest, run_full
 from sim_bridge.full_car_node import FullCarTruth, node_for_config
@@ -56,8 +58,9 @@ def test_each_drive_follows_its_own_corner_command(node):
         signals[c.command["sl_speed_cmd_rad_s"].signal] = 1.0 if c is corner else 0.0
         signals[c.command["sl_angle_cmd_rad"].signal] = 1.5
     t = node.until_s + PERIOD_S
-    cmd = codec.encode(network.command_frames[0], signals, 0, t)
-    node.advance(t, [cmd])
+    unauthenticated = codec.encode(network.command_frames[0], signals, 0, t)   # SecOC bytes 0
+    cmd = E2ESender(codec, load_secoc(codec, network).sender()).encode(network.command_frames[0], signals, t)
+    node.advance(t, [unauthenticated, cmd])
     node.advance(t + 2 * PERIOD_S)
     truth = node.ground_truth()
     last = truth.omega_cmd_rad_s[-1]
@@ -65,6 +68,7 @@ def test_each_drive_follows_its_own_corner_command(node):
     assert last[i] == 1.0 and np.count_nonzero(last) == 1
     assert truth.command_live[-1].all()
     assert node.metrics()["commands"][corner.name]["applied"] == 1
+    assert node.metrics()["commands"][corner.name]["rejected"]["auth"] == 1
 
 
 def test_ground_truth_round_trips(node, tmp_path):

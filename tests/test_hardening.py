@@ -30,6 +30,7 @@ from daemon.timing import CycleTiming
 from dbc.codec import Codec, load_codec
 from dbc.contract import FULL_NETWORK_PATH, load_contract, resolve_network
 from dbc.e2e import FrameRateCheck, next_counter
+from dbc.secoc import load_secoc
 from firmware_model.step import ControlInputs
 from firmware_model.vehicle import load_max_sl_accel_rad_s2, load_vehicle
 from savgs.bench import fault_injector as fi
@@ -378,12 +379,14 @@ def test_the_fd_network_reports_the_same_causes_without_code_changes() -> None:
     assert all(len(bits) == 3 for bits in net.status.cause_bits.values()) and len(net.status.cause_bits) == 4
     law = AccLaw()
     ecu = dataclasses.replace(cfg().ecu, inputs={f: InputConfig(3.0) for f in net.input_frames})   # the same rules
-    core = EcuCore(ecu, codec_fd, net, {c.name: law for c in net.corners}, rate_hz=RATE_HZ)
+    core = EcuCore(ecu, codec_fd, net, {c.name: law for c in net.corners}, rate_hz=RATE_HZ,
+                   secoc=load_secoc(codec_fd, net))
     assert {s.name: len(s.rules) for s in core.validity.inputs} == {f"CORNER_{c}": 3 for c in ("FL", "FR", "RL",
                                                                                              "RR")}
     out = core.cycle(T0, [])
     status = [codec_fd.decode(m) for m in out if codec_fd.decode(m).name == "SAVGS_STATUS"]
     assert status and status[0].usable and "OwnStall" in status[0].signals
+    assert {r.signal for r in net.status.auth_bits.values()} <= set(status[0].signals)
 
 
 def test_readme_states_the_hysteresis_daemon_yaml_configures() -> None:
@@ -402,12 +405,13 @@ needs_unshare = pytest.mark.skipif(shutil.which("unshare") is None, reason="need
 
 @needs_unshare
 @pytest.mark.parametrize("name", ["masquerade_10x", "spoofed_command_daemon", "daemon_sigstop",
-                                  "implausible_angle_travel"])
+                                  "implausible_angle_travel", "replayed_frame"])
 def test_fault_case_on_the_isolated_bus(tmp_path, name) -> None:
-    from savgs.bench.faults import CASES, FaultsRequest, _run_isolated
+    from savgs.bench.faults import CASES, FaultsRequest, _run_isolated, _run_isolated_full
 
     case = next(c for c in CASES if c.name == name)
-    row = _run_isolated(case, FaultsRequest(), codec(), tmp_path / name)
+    row = (_run_isolated_full(case, tmp_path / name) if case.corner is not None
+           else _run_isolated(case, FaultsRequest(), codec(), tmp_path / name))
     print(json.dumps({k: row.get(k) for k in ("detected_ms", "safe_ms", "recovered_ms", "max_abs_speed_radps",
                                                "faulty_frames_used", "checks", "daemon_counts")}))
     assert row["faulty_frames_used"] == 0 and row["replay_mismatches"] == 0

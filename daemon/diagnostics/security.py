@@ -17,27 +17,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from common.config import ConfigError
+from common.keyfile import read_hex_key
 from daemon.diagnostics.config import SecurityConfig
-
-COMMENT = "#"
 
 
 def read_secret(path: str | Path) -> bytes:
     """The secret of a key file: one hex string (blank lines and ``#`` comments ignored)."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(str(p), "", f"cannot read the security key file: {exc.strerror}") from None
-    hex_text = "".join(line.split(COMMENT, 1)[0].strip() for line in text.splitlines())
-    try:
-        secret = bytes.fromhex(hex_text)
-    except ValueError:
-        raise ConfigError(str(p), "", "security key file must hold one hex string") from None
-    if not secret:
-        raise ConfigError(str(p), "", "security key file is empty")
-    return secret
+    return read_hex_key(path, "security key")
 
 
 def compute_key(secret: bytes, seed: bytes, key_bytes: int) -> bytes:

@@ -33,7 +33,9 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import can
 import yaml
@@ -86,6 +88,50 @@ def is_active_command(msg: can.Message, codec: Codec, cmd_id: int, mode_signals:
         return False
     decoded = codec.decode(msg)
     return decoded.usable and all(int(decoded.signals[m]) == active for m in mode_signals)
+
+
+def paced_fault_run(bus_yaml: str | Path, max_duration_s: float, start_s: float, end_s: float,
+                    is_active: Callable[[can.Message], bool],
+                    period: Callable[[bool], tuple[list[can.Message], int]]) -> dict[str, Any]:
+    """The injectors' loop: on the bus of ``bus_yaml``, every ``PERIOD_S`` send ``period(in_fault)``'s
+    frames (the second value: how many are faulty), the fault window ``start_s``..``end_s`` after the
+    first frame ``is_active`` accepts; stop ``TAIL_S`` after the window or at ``max_duration_s``.
+    Returns the report: wall-clock (``time.time()``) times of ACTIVE, the window and the first and
+    last faulty frame."""
+    cfg = yaml.safe_load(Path(bus_yaml).read_text())
+    iface = cfg["interface"]
+    report: dict[str, Any] = {"active_s": None, "window_start_s": None, "window_end_s": None,
+                              "first_faulty_s": None, "last_faulty_s": None}
+    with can.Bus(interface=iface, fd=cfg.get("fd", False), **cfg[iface]) as bus:
+        t0 = time.monotonic()
+        t_active = None
+        k = 0
+        while (now := time.monotonic()) - t0 < max_duration_s:
+            while t_active is None and (msg := bus.recv(timeout=0.0)) is not None:
+                if is_active(msg):
+                    t_active = now
+                    report["active_s"] = time.time()
+            since = None if t_active is None else now - t_active
+            if since is not None and since >= end_s + TAIL_S:
+                break
+            in_fault = since is not None and start_s <= since < end_s
+            if in_fault and report["window_start_s"] is None:
+                report["window_start_s"] = time.time()
+            if not in_fault and report["window_start_s"] is not None and report["window_end_s"] is None:
+                report["window_end_s"] = time.time()
+            frames, bad = period(in_fault)
+            for msg in frames:
+                bus.send(msg)
+            if bad:
+                sent_s = time.time()
+                report["last_faulty_s"] = sent_s
+                if report["first_faulty_s"] is None:
+                    report["first_faulty_s"] = sent_s
+            k += 1
+            delay = t0 + k * PERIOD_S - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    return report
 
 
 def masquerade_rate(fault: str) -> int:
@@ -180,8 +226,6 @@ def main(argv: list[str] | None = None) -> int:
     bus_yaml, max_duration_s, fault, start_s, end_s = args[0], float(args[1]), args[2], float(args[3]), float(args[4])
     report_path = Path(args[5]) if len(args) > 5 and args[5] else None
     sprung = float(args[6]) if len(args) > 6 else DEFAULT_SPRUNG_ACC_M_S2
-    cfg = yaml.safe_load(Path(bus_yaml).read_text())
-    iface = cfg["interface"]
     codec = load_codec()
     rt = RealtimeSetup(load_sim_config(DEFAULT_SIM_CONFIG).realtime)   # as the simulator it stands in for
     for warning in rt.apply().warnings:
@@ -189,37 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     injector = Injector(codec, fault, sprung)
     cmd_id = codec.frame(CMD).frame_id
     active = {v: k for k, v in codec.choices(CMD, "Mode").items()}["ACTIVE"]
-    report: dict[str, float | None] = {"active_s": None, "window_start_s": None, "window_end_s": None,
-                                       "first_faulty_s": None, "last_faulty_s": None}
-    with can.Bus(interface=iface, fd=cfg.get("fd", False), **cfg[iface]) as bus:
-        t0 = time.monotonic()
-        t_active = None
-        k = 0
-        while (now := time.monotonic()) - t0 < max_duration_s:
-            while t_active is None and (msg := bus.recv(timeout=0.0)) is not None:
-                if is_active_command(msg, codec, cmd_id, ["Mode"], active):
-                    t_active = now
-                    report["active_s"] = time.time()
-            since = None if t_active is None else now - t_active
-            if since is not None and since >= end_s + TAIL_S:
-                break
-            in_fault = since is not None and start_s <= since < end_s
-            if in_fault and report["window_start_s"] is None:
-                report["window_start_s"] = time.time()
-            if not in_fault and report["window_start_s"] is not None and report["window_end_s"] is None:
-                report["window_end_s"] = time.time()
-            frames, bad = injector.period(in_fault)
-            for msg in frames:
-                bus.send(msg)
-            if bad:
-                sent_s = time.time()
-                report["last_faulty_s"] = sent_s
-                if report["first_faulty_s"] is None:
-                    report["first_faulty_s"] = sent_s
-            k += 1
-            delay = t0 + k * PERIOD_S - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+    report = paced_fault_run(bus_yaml, max_duration_s, start_s, end_s,
+                             lambda msg: is_active_command(msg, codec, cmd_id, ["Mode"], active), injector.period)
     if report_path is not None:
         write_text(report_path, json.dumps(report) + "\n")
     return 0

@@ -30,8 +30,12 @@ value carrying a faulty frame's marker (``fault_injector.MARKERS``) plus ACTIVE 
 the newest drained frame of an input was older than its timeout; virtual, the commands the drive
 applied from the spoofer.
 
-SecOC (MAC failure, replayed authenticated frame) plugs in as further ``FaultCase`` rows with an
-injector fault of their own and their status bit in ``expect``; nothing else here changes.
+SecOC (``vehicle`` full): the MAC failure and the replayed authenticated frame exist only on the full
+car's CAN FD network (classic frames have no room for an authenticator). Those cases run the same
+way on the full car (the four-corner ``savgs daemon`` against ``savgs.bench.full_fault_injector``,
+isolated), scored on the attacked corner's commands and the status frame; ``faulty_frames_used``
+there counts the injector's faulty frames (its report lists them) that passed every check of the
+ECU in the same exact replay of the daemon's consumption log (a superset of those used).
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ import can
 
 from common.config import ConfigError
 from dbc.codec import Codec, load_codec
+from dbc.contract import Network
 from savgs.bench import fault_injector as fi
 from savgs.errors import UserError
 from savgs.paths import (
@@ -83,6 +88,7 @@ class FaultCase:
     degrades: bool                      # the daemon must leave ACTIVE
     stop_daemon: bool = False           # SIGSTOP the daemon for STOP_FOR_S
     forbid: tuple[str, ...] = ()        # bits that must stay 0 around the fault (a cause it is not)
+    corner: str | None = None           # the full car: the attacked corner (None: the quarter car)
 
 
 CASES: tuple[FaultCase, ...] = (
@@ -103,6 +109,8 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("drive_overtemp", "drive_overtemp", "isolated", ("DriveFault",), True),
     FaultCase("unknown_id_flood", "unknown_flood", "isolated", (), False),
     FaultCase("daemon_sigstop", "none", "isolated", ("OwnStall",), False, stop_daemon=True, forbid=TIMEOUT_BITS),
+    FaultCase("mac_failure", "mac", "isolated", ("AuthFailFL",), True, forbid=("CrcFailFL",), corner="FL"),
+    FaultCase("replayed_frame", "replay", "isolated", ("AuthFailRR",), True, forbid=("CounterFailRR",), corner="RR"),
 )
 
 
@@ -138,7 +146,12 @@ def run_faults(req: FaultsRequest) -> dict[str, Any]:
         for case in cases:
             req.log(f"fault case {case.name} ({case.bus})")
             work = root / case.name
-            row = _run_virtual(case, req, codec) if case.bus == "virtual" else _run_isolated(case, req, codec, work)
+            if case.bus == "virtual":
+                row = _run_virtual(case, req, codec)
+            elif case.corner is not None:
+                row = _run_isolated_full(case, work)
+            else:
+                row = _run_isolated(case, req, codec, work)
             req.log(f"  {'PASS' if row['passed'] else 'FAIL'} detected {row['detected_ms']} ms, safe "
                     f"{row['safe_ms']} ms, recovered {row['recovered_ms']} ms, max |speed| "
                     f"{row['max_abs_speed_radps']} rad/s, faulty frames used {row['faulty_frames_used']}, "
@@ -215,8 +228,16 @@ class DaemonTrace:
     drained_last: list[tuple[float, dict[int, float]]]   # per produced command: newest drained stamp per ID
 
 
-def read_daemon_log(path: Path, codec: Codec) -> DaemonTrace:
-    modes = codec.choices("SAVGS_CMD", "Mode")
+def read_daemon_log(path: Path, codec: Codec, network: Network | None = None,
+                    corner: str | None = None) -> DaemonTrace:
+    """The trace of ``corner`` of ``network`` (default: the quarter car's contract and its corner)."""
+    from savgs.replay.contract import SHIPPED_NETWORK
+
+    net = network or SHIPPED_NETWORK
+    wiring = net.corner(corner) if corner is not None else net.corners[0]
+    mode_ref, speed_ref = wiring.command["mode"], wiring.command["sl_speed_cmd_rad_s"]
+    modes = codec.choices(mode_ref.frame, mode_ref.signal)
+    status_frames = net.status.frames
     commands: list[tuple[float, str, float]] = []
     status: list[tuple[float, dict[str, float]]] = []
     newest: dict[int, float] = {}
@@ -226,10 +247,11 @@ def read_daemon_log(path: Path, codec: Codec) -> DaemonTrace:
             newest[msg.arbitration_id] = max(newest.get(msg.arbitration_id, -math.inf), msg.timestamp)
             continue
         d = codec.decode(msg)
-        if d.name == "SAVGS_CMD":
-            commands.append((msg.timestamp, modes.get(int(d.signals["Mode"]), "?"), d.signals["SlSpeedCmd_radps"]))
+        if d.name == mode_ref.frame:
+            commands.append((msg.timestamp, modes.get(int(d.signals[mode_ref.signal]), "?"),
+                             d.signals[speed_ref.signal]))
             drained.append((msg.timestamp, dict(newest)))
-        elif d.name in ("SAVGS_STATUS", "SAVGS_DIAG"):
+        elif d.name in status_frames:
             if status and status[-1][0] == msg.timestamp:
                 status[-1][1].update(d.signals)
             else:
@@ -295,6 +317,87 @@ def faulty_inputs_used(log_path: Path, daemon_yaml: Path, codec: Codec) -> tuple
     angle_marker = fi.MARKERS[fi.DRIVE][1]
     used = sum(1 for x in seen if body_marker(x.sprung_acc_m_s2) or angle_marker(x.sl_angle_rad))
     return used, result.mismatches
+
+
+def faulty_frames_passed(log_path: Path, daemon_yaml: Path, codec: Codec,
+                         faulty: set[tuple[int, bytes]], since_s: float) -> tuple[int, int]:
+    """Exact replay of the daemon's consumption log: (frames of ``faulty`` stamped at or after
+    ``since_s`` that passed every check of the ECU, replay mismatches). The time matters: a replayed
+    frame is a byte-exact copy of a genuine one sent before the fault."""
+    from daemon.main import load_daemon_config
+    from dbc.logs import read_meta
+    from savgs.replay.lockstep import lockstep
+    from savgs.replay.log import read_log
+    from savgs.replay.session import ReplayRequest, daemon_law, replay_setup
+
+    cfg = load_daemon_config(daemon_yaml)
+    log = read_log(log_path, codec)
+    meta = read_meta(log_path)
+    setup = replay_setup(ReplayRequest(log=log_path, daemon_config=daemon_yaml), meta, log, codec, cfg)
+    passed = [0]
+
+    def probe(core: Any) -> None:
+        checked = core.reader.ingest
+
+        def ingest(msg: can.Message, now_s: float) -> bool:
+            ok = checked(msg, now_s)
+            if ok and msg.timestamp >= since_s and (msg.arbitration_id, bytes(msg.data)) in faulty:
+                passed[0] += 1
+            return ok
+
+        core.reader.ingest = ingest
+
+    result = lockstep(log, codec, setup, lambda: daemon_law(cfg, str(daemon_yaml)), consumption_order=True,
+                      final_shutdown=(meta or {}).get("final_shutdown"), observe=probe)
+    return passed[0], result.mismatches
+
+
+def _run_isolated_full(case: FaultCase, work: Path) -> dict[str, Any]:
+    """A full-car case (module docstring): the four-corner daemon and the full-car injector, isolated."""
+    import dataclasses
+    import json
+
+    from dbc.contract import FULL_NETWORK_PATH, load_contract
+    from firmware_model.full_car import DEFAULT_FULL_CAR_PATH, load_full_car
+    from savgs import full_car_mil as fcm
+    from savgs.hil import HilError, run_hil
+    from savgs.paths import DEFAULT_SCENARIOS_CONFIG
+    from savgs.runners.full_car import FullLevelRequest, hil_request
+    from sim_bridge.full_car_roads import full_car_inputs
+
+    assert case.corner is not None
+    work.mkdir(parents=True, exist_ok=True)
+    report_path = work / "injector.json"
+    template = (sys.executable, "-m", "savgs.bench.full_fault_injector", "{bus_yaml}", repr(MAX_RUN_S), case.fault,
+                case.corner, repr(WINDOW_START_S), repr(WINDOW_END_S), str(report_path))
+    try:
+        car = load_full_car(DEFAULT_FULL_CAR_PATH)
+        inputs = full_car_inputs(car, str(DEFAULT_SCENARIOS_CONFIG), VIRTUAL_SCENARIO, fcm.PLANT_STEP_S)
+        req = FullLevelRequest(fcm.FullCarRequest(scenario=VIRTUAL_SCENARIO), level="hil", bus="isolated",
+                               fault_domain="corner", record=True)
+        run = run_hil(dataclasses.replace(hil_request(req, inputs, work / "hil"), sim_cmd_template=template))
+    except (HilError, ConfigError, UserError) as exc:
+        return _failed(case, f"run failed: {exc}")
+    inj = json.loads(report_path.read_text()) if report_path.is_file() else {}
+    t0, t1 = inj.get("first_faulty_s"), inj.get("last_faulty_s")
+    if t0 is None or t1 is None or run.daemon_record_path is None:
+        return _failed(case, "the fault was never injected (the daemon did not reach ACTIVE?)")
+    codec, network = load_contract(FULL_NETWORK_PATH)
+    daemon_yaml = work / "hil" / "daemon.yaml"
+    trace = read_daemon_log(run.daemon_record_path, codec, network, case.corner)
+    faulty = {(int(i), bytes.fromhex(h)) for i, h in inj.get("faulty_frames", [])}
+    used, mismatches = faulty_frames_passed(run.daemon_record_path, daemon_yaml, codec, faulty, float(t0))
+    row = score(case, trace, float(t0), float(t1), run.daemon_summary["ecu"]["slew_step_radps"])
+    row["faulty_frames_used"] = used + stale_commands(trace, codec, daemon_yaml)
+    row["replay_mismatches"] = mismatches
+    row["checks"]["replay_reproduces_the_daemon"] = mismatches == 0
+    row["checks"]["no_faulty_frame_used"] = row["faulty_frames_used"] == 0
+    frame = network.corner(case.corner).input_frames[0]
+    counts = run.daemon_summary["ecu"]["inputs"][frame]
+    row["checks"]["auth_failures_counted"] = counts["auth"] + counts["freshness"] > 0
+    row["daemon_counts"] = {"inputs": {frame: {k: v for k, v in counts.items() if isinstance(v, int) and v}}}
+    row["passed"] = all(row["checks"].values())
+    return row
 
 
 def _ms(t: float | None, t0: float) -> float | None:

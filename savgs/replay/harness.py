@@ -33,6 +33,7 @@ from daemon.corner import ControlLaw
 from daemon.ecu import EcuConfig, EcuCore
 from dbc.codec import Codec, Decoded
 from dbc.contract import WALL_CLOCK_SIGNALS, Network
+from dbc.secoc import load_secoc
 from savgs.replay.contract import CMD_FRAME, SHIPPED_NETWORK, STATUS_FRAME
 from savgs.replay.log import RecordedLog
 from savgs.replay.plan import CyclePlan, CycleSlot, Decision
@@ -77,6 +78,7 @@ class Harness:
                  rx_indices: Sequence[int] | None = None) -> None:
         self.log, self.plan, self.codec, self.setup = log, plan, codec, setup
         self.make_law = make_law
+        self.secoc = load_secoc(codec, setup.network)   # the network's key: the replay checks what the ECU did
         own = {codec.frames[f].frame_id for f in setup.network.output_frames}
         keep = list(rx_indices) if rx_indices is not None else [
             i for i, m in enumerate(log.messages)
@@ -94,11 +96,11 @@ class Harness:
         law = self.make_law()
         laws = law if isinstance(law, Mapping) else {c.name: law for c in s.network.corners}
         return EcuCore(s.ecu, self.codec, s.network, laws, rate_hz=s.rate_hz, exo_angle_deg=s.exo_angle_deg,
-                       own_frames_echoed=s.own_frames_received)
+                       own_frames_echoed=s.own_frames_received, secoc=self.secoc)
 
     def snapshot(self, core: EcuCore) -> EcuCore:
-        """An independent copy of ``core`` (the codec shared)."""
-        return copy.deepcopy(core, {id(self.codec): self.codec})
+        """An independent copy of ``core`` (the codec and the key shared)."""
+        return copy.deepcopy(core, {id(self.codec): self.codec, id(self.secoc): self.secoc})
 
     def count(self, p: int, limit_s: float) -> int:
         """Frames from ``p`` on that arrived at or before ``limit_s`` (at most max_frames_per_cycle;

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from daemon.corner import ControlLaw
-from daemon.ecu import status_period_cycles
+from daemon.ecu import EcuCore, status_period_cycles
 from dbc.codec import Codec
 from savgs.replay.contract import CMD_FRAME, STATUS_FRAME
 from savgs.replay.harness import Harness, ReplaySetup
@@ -91,11 +91,14 @@ class LockstepResult:
         return self.duration_s / self.wall_s if self.wall_s > 0 else math.inf
 
 
-def _run(h: Harness, schedule: Sequence[Decision] | None) -> LockstepResult:
+def _run(h: Harness, schedule: Sequence[Decision] | None,
+         observe: Callable[[EcuCore], None] | None = None) -> LockstepResult:
     """The replay loop over ``h``'s plan; ``schedule``: drains given per cycle (no search)."""
     t_wall = time.perf_counter()
     plan, log, rx = h.plan, h.log, h.rx
     core = h.new_core()
+    if observe is not None:
+        observe(core)
     search = DrainSearch(h, core) if h.setup.resolve and schedule is None else None
     decisions: list[Decision] = []
     p = 0
@@ -174,16 +177,19 @@ def _run(h: Harness, schedule: Sequence[Decision] | None) -> LockstepResult:
 
 def lockstep(log: RecordedLog, codec: Codec, setup: ReplaySetup, make_law: Callable[[], ControlLaw],
              schedule: Sequence[Decision] | None = None, *, consumption_order: bool = False,
-             final_shutdown: bool | None = None) -> LockstepResult:
+             final_shutdown: bool | None = None, observe: Callable[[EcuCore], None] | None = None) -> LockstepResult:
     """Replay ``log`` through a fresh ``EcuCore`` with the law ``make_law()`` builds (module docstring).
     ``schedule``: the drain decisions of an earlier replay of the same log (no search).
     ``consumption_order``: a daemon-recorded log; its own schedule is used (``plan_consumption``,
-    ``final_shutdown`` passed on) and ``schedule`` is ignored."""
+    ``final_shutdown`` passed on) and ``schedule`` is ignored. ``observe(core)``: sees the one core of
+    such a replay before its first cycle (a bench's probe: no search, so no copies of it)."""
+    if observe is not None and not consumption_order:
+        raise ValueError("observe: only for a consumption-order replay (the drain search copies cores)")
     with gc_paused():
         if consumption_order:
             cp = plan_consumption(log, status_period_cycles(codec, setup.network, setup.rate_hz), final_shutdown)
             exact = dataclasses.replace(setup, resolve=False, cycle_latency_s=0.0)
-            return _run(Harness(log, cp.plan, codec, exact, make_law, cp.rx_indices), cp.schedule)
+            return _run(Harness(log, cp.plan, codec, exact, make_law, cp.rx_indices), cp.schedule, observe)
         plan = plan_cycles(log, setup.rate_hz, status_period_cycles(codec, setup.network, setup.rate_hz))
         if not plan.slots:
             raise ReplayError(f"{log.path}: no daemon cycle to replay")

@@ -31,6 +31,7 @@ from common.paths import CONFIG_DIR
 from daemon.main import DaemonConfig, load_daemon_config, load_network, make_control_laws
 from daemon.state import State
 from dbc.contract import control_rate_hz
+from dbc.secoc import load_secoc
 from firmware_model.full_car import FullCarDesign, load_full_car
 from savgs import full_car_mil as fcm
 from savgs.errors import UserError
@@ -176,7 +177,7 @@ def _run_sil(req: FullLevelRequest, car: FullCarDesign, inputs: FullCarInputs) -
     codec, network = load_network(daemon_cfg)
     rate_hz = control_rate_hz(codec, network)
     node = FullCarNode(car, load_actuator(req.car.actuator_path), inputs, load_sensors(req.car.sensors_path, rate_hz),
-                       codec, sim_cfg.drive, network, sensor_seed=req.car.seed)
+                       codec, sim_cfg.drive, network, sensor_seed=req.car.seed, secoc=load_secoc(codec, network))
     laws = make_control_laws(daemon_cfg, network, str(req.daemon_config))
     fault = None
     if req.fault is not None:
