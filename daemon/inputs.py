@@ -155,9 +155,9 @@ class InputState:
                 "format": self.format_faults, "crc": self.crc_faults, "time": self.time_faults,
                 "counter": self.counter_faults, "range": self.range_faults, "rate": self.rate_faults,
                 "plausibility": self.plaus_faults, "plausibility_events": self.plaus_events,
-                "auth": self.auth_faults, "freshness": self.freshness_faults,
                 "discarded_cycles": self.discarded_cycles, "timeouts": self.timeout_events,
-                "own_stall_timeouts": self.stall_events, "latched": self.latched, "valid": self.valid}
+                "own_stall_timeouts": self.stall_events, "latched": self.latched, "valid": self.valid,
+                **({"auth": self.auth_faults, "freshness": self.freshness_faults} if self.auth is not None else {})}
 
 
 class InputValidity:

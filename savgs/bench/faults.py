@@ -171,6 +171,15 @@ def _artifact() -> str:
     return str(Path(DEFAULT_ARTIFACT).resolve())
 
 
+def _axle_artifacts(car: Any) -> None:
+    """Each axle's default controller, synthesised where missing or stale (as ``_artifact``)."""
+    from savgs.controller_source import obtain_controller
+
+    for axle, a in car.params.axles.items():
+        obtain_controller(None, config_path=str(car.config_path(a.controller_config)),
+                          vehicle_path=str(car.vehicle_path), corner_name=axle)
+
+
 def _run_isolated(case: FaultCase, req: FaultsRequest, codec: Codec, work: Path) -> dict[str, Any]:
     import json
 
@@ -372,6 +381,7 @@ def _run_isolated_full(case: FaultCase, work: Path) -> dict[str, Any]:
                 case.corner, repr(WINDOW_START_S), repr(WINDOW_END_S), str(report_path))
     try:
         car = load_full_car(DEFAULT_FULL_CAR_PATH)
+        _axle_artifacts(car)
         inputs = full_car_inputs(car, str(DEFAULT_SCENARIOS_CONFIG), VIRTUAL_SCENARIO, fcm.PLANT_STEP_S)
         req = FullLevelRequest(fcm.FullCarRequest(scenario=VIRTUAL_SCENARIO), level="hil", bus="isolated",
                                fault_domain="corner", record=True)
