@@ -86,7 +86,15 @@ from dbc.bus import (
 from dbc.busload import bus_load
 from dbc.codec import Codec
 from dbc.contract import DEFAULT_NETWORK_PATH, Network, control_rate_hz, load_contract
-from dbc.logs import FrameRecorder, LogFormatError, RunFiles, build_meta, check_log_suffix, write_meta
+from dbc.logs import (
+    LOG_TIME_DECIMALS,
+    FrameRecorder,
+    LogFormatError,
+    RunFiles,
+    build_meta,
+    check_log_suffix,
+    write_meta,
+)
 from dbc.secoc import load_secoc
 
 DEFAULT_CONFIG_PATH = config_file("daemon.yaml")
@@ -489,6 +497,10 @@ def _make_body(core: EcuCore, timing: CycleTiming, bus: can.BusABC, max_frames: 
             if input_wait_s and heard != all_inputs:
                 counters.input_wait_expired += 1
             now_s = wall()
+            if drained is not None:   # the log's resolution (dbc.logs.LOG_TIME_DECIMALS): an exact replay
+                now_s = round(now_s, LOG_TIME_DECIMALS)
+                for msg in frames:
+                    msg.timestamp = round(msg.timestamp, LOG_TIME_DECIMALS)
             out = cycle(now_s, frames)
             cmd_sent_s = math.nan
             for msg in out:

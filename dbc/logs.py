@@ -32,6 +32,10 @@ from common.config import file_sha256
 LOG_SUFFIXES = (".log", ".asc", ".blf", ".mf4")   # python-can writers/readers picked by suffix
 MF4_SUFFIX = ".mf4"
 LOOP_LOG_SUFFIX = ".partial.log"   # what a daemon recording into .mf4 writes in its loop, converted at close
+# The loop log's time resolution (candump's 6 decimals): a recording daemon runs its cycle on times
+# rounded to it, so that the log holds exactly what the cycle saw (an input age at the 3 ms timeout
+# would otherwise flip between the run and its replay).
+LOG_TIME_DECIMALS = 6
 DEFAULT_DBC = Path(__file__).resolve().parent / "savgs.dbc"   # embedded in an .mf4 unless told otherwise
 META_SCHEMA = "savgs-record/1"
 META_SUFFIX = ".meta.json"
