@@ -70,7 +70,7 @@ from daemon.plausibility import CompiledRule, Reaction
 from dbc.codec import Codec
 from dbc.contract import CornerWiring, Network
 from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict, FrameRateCheck
-from dbc.secoc import AuthCheck, AuthVerdict, SecOc
+from dbc.secoc import AuthCheck, AuthVerdict, SecOc, auth_check
 from firmware_model.step import ControlInputs
 
 INF = math.inf
@@ -181,9 +181,7 @@ class InputValidity:
             states.append(InputState(name, spec.frame_id, cfg.timeout_periods * spec.cycle_time_s,
                                      config.max_delta_counter, spec.e2e.counter_modulo,
                                      FrameRateCheck(spec.cycle_time_s, config.rate_burst_frames),
-                                     (rules or {}).get(name, ()),
-                                     secoc.check(spec.frame_id) if secoc and spec.frame_id in secoc.frame_ids
-                                     else None))
+                                     (rules or {}).get(name, ()), auth_check(secoc, spec.frame_id)))
         if not states:
             raise ConfigError(source, field, "no input frames configured")
         self.inputs: tuple[InputState, ...] = tuple(states)

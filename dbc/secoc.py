@@ -130,7 +130,7 @@ class _Layout:
 class SecOc:
     """The key and the authenticated frames of one network (module docstring)."""
 
-    def __init__(self, codec: Codec, config: SecOcConfig, key: bytes, source: str = "<network>") -> None:
+    def __init__(self, codec: Codec, config: SecOcConfig, key: bytes) -> None:
         self._cmac = CMAC(algorithms.AES(key))
         self.tick_s = config.freshness_tick_s
         self.window_ticks = config.acceptance_window_s / config.freshness_tick_s
@@ -145,15 +145,9 @@ class SecOc:
             data_id = spec.data_ids[0]
             layouts[spec.frame_id] = _Layout(spec.e2e.crc_bytes, first, first + length, data_id,
                                              data_id.to_bytes(DATA_ID_BYTES, "big"))
-        if not layouts:
-            raise ConfigError(source, "secoc", f"no frame of {codec.source} reserves SecOC bytes")
         self._layouts = layouts
+        self.frame_ids = frozenset(layouts)   # the frames this network authenticates
         self._e2e = {spec.frame_id: spec.e2e for spec in codec.frames.values() if spec.frame_id in layouts}
-
-    @property
-    def frame_ids(self) -> frozenset[int]:
-        """The IDs of the frames this network authenticates."""
-        return frozenset(self._layouts)
 
     def tick(self, timestamp_s: float) -> int:
         return math.floor(timestamp_s / self.tick_s)
@@ -243,4 +237,9 @@ def load_secoc(codec: Codec, network: Network) -> SecOc | None:
     ``ConfigError`` naming the key file when it is missing, loose or malformed."""
     if network.secoc is None or network.secoc_key_path is None:
         return None
-    return SecOc(codec, network.secoc, load_key(network.secoc_key_path), network.source)
+    return SecOc(codec, network.secoc, load_key(network.secoc_key_path))
+
+
+def auth_check(secoc: SecOc | None, frame_id: int) -> AuthCheck | None:
+    """A receiver's check of frame ``frame_id`` (None where ``secoc`` does not authenticate it)."""
+    return secoc.check(frame_id) if secoc is not None and frame_id in secoc.frame_ids else None

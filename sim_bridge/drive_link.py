@@ -37,7 +37,7 @@ from common.config import ConfigError, bounded
 from dbc.codec import Codec
 from dbc.contract import CornerWiring, SignalRef
 from dbc.e2e import COUNTER_MODULO, AliveCounterCheck, CounterVerdict, FrameRateCheck
-from dbc.secoc import AuthVerdict, SecOc
+from dbc.secoc import AuthVerdict, SecOc, auth_check
 
 GRID_TOL_STEPS = 1e-6  # float slack, in plant steps, when an instant is mapped onto the step grid
 REJECT_REASONS = ("error", "crc", "auth", "freshness", "range", "counter_repeated", "counter_sequence", "rate")
@@ -80,7 +80,7 @@ class DriveLink:
         if not spec.cycle_time_s:
             raise ConfigError(codec.source, f"{spec.name}.GenMsgCycleTime", "missing: the drive's rate check needs it")
         self._rate = FrameRateCheck(spec.cycle_time_s, params.rate_burst_frames)
-        self.auth = secoc.check(spec.frame_id) if secoc is not None and spec.frame_id in secoc.frame_ids else None
+        self.auth = auth_check(secoc, spec.frame_id)
         self._clean_streak = params.recover_commands
         self.fault_holds = 0
         self._pending: list[_Pending] = []

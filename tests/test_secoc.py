@@ -51,7 +51,7 @@ CORNER = "CORNER_FL"
 
 def secoc(key: bytes = KEY) -> SecOc:
     assert NETWORK.secoc is not None
-    return SecOc(CODEC, NETWORK.secoc, key, NETWORK.source)
+    return SecOc(CODEC, NETWORK.secoc, key)
 
 
 def corner_values() -> dict[str, dict[str, float]]:
@@ -254,8 +254,9 @@ def test_the_ecu_never_uses_a_forged_corner_frame_and_says_why() -> None:
         assert any(d.signals["AuthFailFL"] for d in status)
         assert not any(d.signals["AuthFailFR"] or d.signals["CrcFailFL"] for d in status)
         # every command the ECU sent verifies at the drive
-        check = secoc().check(CODEC.frame(NETWORK.command_frames[0]).frame_id)
-        cmds = [m for out in rig.outs for m in out if m.arbitration_id == check._frame_id]
+        cmd_id = CODEC.frame(NETWORK.command_frames[0]).frame_id
+        check = secoc().check(cmd_id)
+        cmds = [m for out in rig.outs for m in out if m.arbitration_id == cmd_id]
         assert all(check.check(m.data, m.timestamp) is AuthVerdict.OK for m in cmds)
     finally:
         rig.close()

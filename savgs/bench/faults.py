@@ -209,14 +209,10 @@ def _run_isolated(case: FaultCase, req: FaultsRequest, codec: Codec, work: Path)
             "window_end_s")
     if t0 is None or t1 is None or run.daemon_record_path is None:
         return _failed(case, "the fault was never injected (the daemon did not reach ACTIVE?)")
+    daemon_yaml = work / "hil" / "daemon.yaml"
     trace = read_daemon_log(run.daemon_record_path, codec)
-    used, mismatches = faulty_inputs_used(run.daemon_record_path, work / "hil" / "daemon.yaml", codec)
-    stale = stale_commands(trace, codec, work / "hil" / "daemon.yaml")
-    row = score(case, trace, float(t0), float(t1), run.daemon_summary["ecu"]["slew_step_radps"])
-    row["faulty_frames_used"] = used + stale
-    row["replay_mismatches"] = mismatches
-    row["checks"]["replay_reproduces_the_daemon"] = mismatches == 0
-    row["checks"]["no_faulty_frame_used"] = row["faulty_frames_used"] == 0
+    used, mismatches = faulty_inputs_used(run.daemon_record_path, daemon_yaml, codec)
+    row = _scored(case, trace, float(t0), float(t1), run, used, mismatches, codec, daemon_yaml)
     counts = run.daemon_summary["ecu"]
     row["daemon_counts"] = {k: counts[k] for k in ("own_stalls", "masquerade_cycles", "foreign_frames",
                                                    "cmd_slewed") if k in counts}
@@ -306,9 +302,10 @@ class _Spy:
         return self._law.step(inputs, exo_angle_rad)
 
 
-def faulty_inputs_used(log_path: Path, daemon_yaml: Path, codec: Codec) -> tuple[int, int]:
-    """Lockstep replay of the daemon's consumption log with a recording law: (steps on a value with
-    a faulty frame's marker, replay mismatches)."""
+def _exact_replay(log_path: Path, daemon_yaml: Path, codec: Codec, wrap_law: Callable[[Any], Any] = lambda law: law,
+                  observe: Callable[[Any], None] | None = None) -> int:
+    """Lockstep replay of the daemon's consumption log with the daemon's laws (``wrap_law`` around
+    them; ``observe`` sees the core): its mismatches."""
     from daemon.main import load_daemon_config
     from dbc.logs import read_meta
     from savgs.replay.lockstep import lockstep
@@ -319,13 +316,19 @@ def faulty_inputs_used(log_path: Path, daemon_yaml: Path, codec: Codec) -> tuple
     log = read_log(log_path, codec)
     meta = read_meta(log_path)
     setup = replay_setup(ReplayRequest(log=log_path, daemon_config=daemon_yaml), meta, log, codec, cfg)
+    return lockstep(log, codec, setup, lambda: wrap_law(daemon_law(cfg, str(daemon_yaml))), consumption_order=True,
+                    final_shutdown=(meta or {}).get("final_shutdown"), observe=observe).mismatches
+
+
+def faulty_inputs_used(log_path: Path, daemon_yaml: Path, codec: Codec) -> tuple[int, int]:
+    """Lockstep replay of the daemon's consumption log with a recording law: (steps on a value with
+    a faulty frame's marker, replay mismatches)."""
     seen: list[Any] = []
-    result = lockstep(log, codec, setup, lambda: _Spy(daemon_law(cfg, str(daemon_yaml)), seen),
-                      consumption_order=True, final_shutdown=(meta or {}).get("final_shutdown"))
+    mismatches = _exact_replay(log_path, daemon_yaml, codec, lambda law: _Spy(law, seen))
     body_marker = fi.MARKERS[fi.BODY][1]
     angle_marker = fi.MARKERS[fi.DRIVE][1]
     used = sum(1 for x in seen if body_marker(x.sprung_acc_m_s2) or angle_marker(x.sl_angle_rad))
-    return used, result.mismatches
+    return used, mismatches
 
 
 def faulty_frames_passed(log_path: Path, daemon_yaml: Path, codec: Codec,
@@ -333,16 +336,6 @@ def faulty_frames_passed(log_path: Path, daemon_yaml: Path, codec: Codec,
     """Exact replay of the daemon's consumption log: (frames of ``faulty`` stamped at or after
     ``since_s`` that passed every check of the ECU, replay mismatches). The time matters: a replayed
     frame is a byte-exact copy of a genuine one sent before the fault."""
-    from daemon.main import load_daemon_config
-    from dbc.logs import read_meta
-    from savgs.replay.lockstep import lockstep
-    from savgs.replay.log import read_log
-    from savgs.replay.session import ReplayRequest, daemon_law, replay_setup
-
-    cfg = load_daemon_config(daemon_yaml)
-    log = read_log(log_path, codec)
-    meta = read_meta(log_path)
-    setup = replay_setup(ReplayRequest(log=log_path, daemon_config=daemon_yaml), meta, log, codec, cfg)
     passed = [0]
 
     def probe(core: Any) -> None:
@@ -356,9 +349,19 @@ def faulty_frames_passed(log_path: Path, daemon_yaml: Path, codec: Codec,
 
         core.reader.ingest = ingest
 
-    result = lockstep(log, codec, setup, lambda: daemon_law(cfg, str(daemon_yaml)), consumption_order=True,
-                      final_shutdown=(meta or {}).get("final_shutdown"), observe=probe)
-    return passed[0], result.mismatches
+    mismatches = _exact_replay(log_path, daemon_yaml, codec, observe=probe)
+    return passed[0], mismatches
+
+
+def _scored(case: FaultCase, trace: DaemonTrace, t0: float, t1: float, run: Any, used: int, mismatches: int,
+            codec: Codec, daemon_yaml: Path) -> dict[str, Any]:
+    """``score``'s row with the frames used (plus stale commands) and the replay's checks."""
+    row = score(case, trace, t0, t1, run.daemon_summary["ecu"]["slew_step_radps"])
+    row["faulty_frames_used"] = used + stale_commands(trace, codec, daemon_yaml)
+    row["replay_mismatches"] = mismatches
+    row["checks"]["replay_reproduces_the_daemon"] = mismatches == 0
+    row["checks"]["no_faulty_frame_used"] = row["faulty_frames_used"] == 0
+    return row
 
 
 def _run_isolated_full(case: FaultCase, work: Path) -> dict[str, Any]:
@@ -397,11 +400,7 @@ def _run_isolated_full(case: FaultCase, work: Path) -> dict[str, Any]:
     trace = read_daemon_log(run.daemon_record_path, codec, network, case.corner)
     faulty = {(int(i), bytes.fromhex(h)) for i, h in inj.get("faulty_frames", [])}
     used, mismatches = faulty_frames_passed(run.daemon_record_path, daemon_yaml, codec, faulty, float(t0))
-    row = score(case, trace, float(t0), float(t1), run.daemon_summary["ecu"]["slew_step_radps"])
-    row["faulty_frames_used"] = used + stale_commands(trace, codec, daemon_yaml)
-    row["replay_mismatches"] = mismatches
-    row["checks"]["replay_reproduces_the_daemon"] = mismatches == 0
-    row["checks"]["no_faulty_frame_used"] = row["faulty_frames_used"] == 0
+    row = _scored(case, trace, float(t0), float(t1), run, used, mismatches, codec, daemon_yaml)
     frame = network.corner(case.corner).input_frames[0]
     counts = run.daemon_summary["ecu"]["inputs"][frame]
     row["checks"]["auth_failures_counted"] = counts["auth"] + counts["freshness"] > 0
