@@ -210,9 +210,15 @@ def _build_law(factory: Callable[..., Any], spec: str, axle: str, config: Daemon
     return law
 
 
-def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: Any) -> float:
-    """Worst-case bus load at ``rate_hz``; refuse a rate the bus cannot carry."""
-    load = bus_load(codec_database, bus_config.bitrate, config.rate_hz, bus_config.data_bitrate).load_worst_case
+def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: Any,
+                   bus_source: str = "the bus config") -> float:
+    """Worst-case bus load at ``rate_hz``; refuse a rate the bus cannot carry, and a bus config
+    (``bus_source``) without the data bitrate the network's CAN FD frames need."""
+    try:
+        load = bus_load(codec_database, bus_config.bitrate, config.rate_hz, bus_config.data_bitrate).load_worst_case
+    except ValueError as exc:   # a classic bus config under an FD network
+        raise DaemonError(f"{bus_source}: data_bitrate: not set, but the network's {exc} "
+                          "(the full car: --bus-config config/bus_full.yaml)") from None
     if load > FULL_LOAD:
         raise DaemonError(f"rate_hz {config.rate_hz:g} needs {load:.0%} of the {bus_config.bitrate} bit/s bus "
                           "(worst case): the bus cannot carry it; lower the rate or raise the bitrate")
@@ -304,7 +310,7 @@ def run_daemon(config_path: str | Path = DEFAULT_CONFIG_PATH, bus_config_path: s
     secoc = load_secoc(codec, network)   # a missing or loose key file stops here, before anything runs
     dbc_path = network.dbc_path
     bus_config = load_bus_config(bus_config_path)
-    load = check_bus_load(config, bus_config, codec.database)
+    load = check_bus_load(config, bus_config, codec.database, str(bus_config_path))
     phase_ns = check_phase(config)
     check_ecu_wiring(config.ecu, codec, network, source)   # config vs DBC first: no artifact load for a mistake
     cycle_codec = ecu_codec(config, codec, source)   # firmware: c without its C build stops here

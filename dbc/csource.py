@@ -48,7 +48,7 @@ from cantools.database.can.c_source import generate as cantools_generate
 
 from common.atomic import write_files
 from dbc.codec import COUNTER_SIGNAL, CRC_SIGNAL, DEFAULT_DBC_PATH, HALF, Codec, DbcError, load_database
-from dbc.e2e import COUNTER_BYTE, COUNTER_MASK, COUNTER_MODULO, CRC_BYTE
+from dbc.e2e import COUNTER_BYTE, COUNTER_MASK, COUNTER_MODULO, CRC_BYTE, PROFILE2
 
 PREFIX = "savgs_dbc"                       # cantools' database_name: prefix of its symbols
 CODEC_PREFIX = "savgs_codec"
@@ -168,8 +168,6 @@ def _frame_functions(codec: Codec, cg: CodeGenMessage) -> str:
     struct, fn = f"struct {PREFIX}_{cg.snake_name}_t", f"{PREFIX}_{cg.snake_name}"
     counter_field = next(s.snake_name for s in cg.cg_signals if s.signal.name == COUNTER_SIGNAL)
     signals = _payload(cg)
-    if len(signals) > MASK_BITS:
-        raise ValueError(f"frame {msg.name}: more than {MASK_BITS} payload signals")
     dec, enc = [], []
     for k, s in enumerate(signals):
         lo, hi = spec.ranges[s.signal.name]
@@ -313,10 +311,25 @@ int {CODEC_PREFIX}_encode(uint32_t frame_id, const double *signals, int counter,
     return {CODEC_HEADER: header, CODEC_SOURCE: source}
 
 
+def check_supported(codec: Codec) -> None:
+    """``DbcError`` naming the DBC and the first frame this generator does not implement: it
+    writes classic CAN frames under E2E profile 2 with at most ``MASK_BITS`` payload signals
+    (the quarter car's savgs.dbc); CAN FD, profile 5 and SecOC (savgs_fd.dbc) are Python only."""
+    for spec in codec.frames.values():
+        if spec.fd or spec.e2e is not PROFILE2 or spec.secoc_reserved is not None:
+            raise DbcError(f"{codec.source}: frame {spec.name}: the C codec implements classic CAN frames "
+                           "with E2E profile 2 only (no CAN FD, profile 5 or SecOC); use firmware python")
+        if len(spec.signal_names) > MASK_BITS:
+            raise DbcError(f"{codec.source}: frame {spec.name}: the C codec takes at most {MASK_BITS} "
+                           f"payload signals, it has {len(spec.signal_names)}")
+
+
 def generate(dbc_path: str | Path = DEFAULT_DBC_PATH) -> dict[str, str]:
-    """Every C source of the wire contract, by file name (``DbcError`` naming a bad DBC)."""
+    """Every C source of the wire contract, by file name (``DbcError`` naming a bad DBC or one
+    the generator does not implement: ``check_supported``)."""
     database = load_database(dbc_path)
     codec = Codec(database, str(dbc_path))
+    check_supported(codec)
     header_stamp = stamp(dbc_path)
     files = _cantools_sources(database, header_stamp)
     files.update(_e2e_sources(codec, header_stamp))

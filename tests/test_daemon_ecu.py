@@ -36,6 +36,7 @@ from daemon.main import (
     check_bus_load,
     check_phase,
     load_daemon_config,
+    load_network,
     make_control_laws,
     run_daemon,
 )
@@ -499,6 +500,17 @@ def test_a_rate_the_bus_cannot_carry_is_refused() -> None:
     assert check_bus_load(cfg, bus_cfg, codec().database) <= 0.5
     with pytest.raises(DaemonError, match="cannot carry"):
         check_bus_load(dataclasses.replace(cfg, rate_hz=3000.0), bus_cfg, codec().database)
+
+
+def test_a_classic_bus_config_under_the_fd_network_is_one_line_naming_the_file() -> None:
+    """The full car's daemon with the quarter car's bus.yaml (no data bitrate): a DaemonError that
+    names the bus config, its field and the frame, not a ValueError from the load calculator."""
+    cfg = load_daemon_config(REPO / "config" / "daemon_full.yaml")
+    fd_codec, _ = load_network(cfg)
+    with pytest.raises(DaemonError, match=r"bus\.yaml: data_bitrate: not set, .*frame SAVGS_CMD: CAN FD"):
+        check_bus_load(cfg, load_bus_config(BUS_YAML), fd_codec.database, str(BUS_YAML))
+    full_bus = load_bus_config(REPO / "config" / "bus_full.yaml")
+    assert check_bus_load(cfg, full_bus, fd_codec.database, "bus_full.yaml") <= 0.5
 
 
 # ---------------------------------------------------------------------------------------------

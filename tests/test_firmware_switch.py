@@ -84,6 +84,21 @@ def test_bad_firmware_value_is_one_line_naming_file_and_field(tmp_path):
         as_firmware(object(), "fpga")   # type: ignore[arg-type]
 
 
+def test_c_build_on_the_fd_network_is_refused_naming_the_dbc_frame_and_field(tmp_path):
+    """The C codec implements classic CAN under E2E profile 2: the full car's FD network (profile 5,
+    SecOC) is refused with one line, at the API and at the CLI, never a traceback."""
+    codec_fd = load_codec(REPO / "dbc" / "savgs_fd.dbc")
+    with pytest.raises(ConfigError, match=r"daemon_full\.yaml: firmware: c: .*savgs_fd\.dbc: frame \w+: the C codec "
+                                          r"implements classic CAN frames with E2E profile 2 only"):
+        firmware_codec("c", codec_fd, "daemon_full.yaml")
+    patch = tmp_path / "daemon_full_c.yaml"
+    patch.write_text(f"base: {CONFIG / 'daemon_full.yaml'}\nnetwork: {CONFIG / 'network_full.yaml'}\nfirmware: c\n")
+    proc = _cli("daemon", "--daemon-config", str(patch), "--bus-config", str(CONFIG / "bus_full.yaml"),
+                "--duration", "0.1")
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "savgs_fd.dbc" in proc.stderr and "Traceback" not in proc.stderr
+
+
 # ------------------------------------------------------------------ the C codec in the cycle's place
 
 

@@ -340,6 +340,18 @@ def test_2khz_is_allowed_but_above_the_design_target() -> None:
     assert plan.bus_load == pytest.approx(expected.load_worst_case)
 
 
+def test_the_full_car_runs_the_python_build_only_and_says_why() -> None:
+    """The C codec implements classic CAN only: on the FD network the same-run firmware comparison
+    is skipped with the reason, and ``--firmware c`` is refused before anything starts."""
+    full = {"full_car": True, "daemon_config": CONFIG / "daemon_full.yaml", "sim_config": CONFIG / "sim_full.yaml",
+            "bus_config": CONFIG / "bus_full.yaml"}
+    plan = preflight(BenchRequest(**full))
+    assert plan.comparison_skipped is not None and "savgs_fd.dbc" in plan.comparison_skipped
+    assert preflight(BenchRequest()).comparison_skipped is None      # the quarter car: both builds run
+    with pytest.raises(BenchError, match=r"--firmware c: .*savgs_fd\.dbc: frame \w+: the C codec implements"):
+        preflight(BenchRequest(**full, firmware="c"))
+
+
 def test_rate_dbc_carries_half_millisecond_cycles(tmp_path: Path) -> None:
     src = REPO / "dbc" / "savgs.dbc"
     dst = write_dbc_at_period(src, tmp_path / "savgs.dbc", 1 / 2000.0)

@@ -116,10 +116,12 @@ def _firmware_figures(hil: HilRun) -> dict[str, Any]:
             "sensor_to_command_us": timing["sensor_to_command_us"], "cycles": timing["cycles"]}
 
 
-def firmware_comparison(measured: str, hil: HilRun, other: tuple[str, HilRun] | None) -> dict[str, Any]:
-    """The daemon's CPU and timing with each firmware build, same bench run (python / c ratios)."""
+def firmware_comparison(measured: str, hil: HilRun, other: tuple[str, HilRun] | None,
+                        skipped: str | None = None) -> dict[str, Any]:
+    """The daemon's CPU and timing with each firmware build, same bench run (python / c ratios);
+    ``{"skipped": reason}`` where no other build ran."""
     if other is None:
-        return {"skipped": "the run's DBC is generated at this rate; the C codec is built from the shipped one"}
+        return {"skipped": skipped}
     runs = {measured: _firmware_figures(hil), other[0]: _firmware_figures(other[1])}
     py, c = runs["python"], runs["c"]
     return {**runs, "order": f"{measured} first, then {other[0]}",
@@ -186,7 +188,7 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
             f"HIL {SCENARIO} {req.duration_s:g} s on the {req.bus} bus")
         hil, daemon_timing = _hil_run(hil_req, workdir, out, rate_tag)
         other = None
-        if files.dbc is None:   # the shipped DBC: the other firmware build, same road, right after
+        if plan.comparison_skipped is None:   # the other firmware build, same road, right after
             other_build = OTHER_FIRMWARE[plan.daemon.firmware]
             log(f"HIL {SCENARIO} {req.duration_s:g} s with firmware {other_build} (comparison)")
             other_dir = Path(tempfile.mkdtemp(prefix="savgs-bench-hil-"))
@@ -198,7 +200,7 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
             uds = _uds_poll(req, files, out, rate_tag, daemon_timing, plan.cpus)
     report = build_report(req, plan, files, ct_cmd, ct, ct_cpu, hil, daemon_timing, n_load, qos)
     report["firmware"] = plan.daemon.firmware
-    report["firmware_comparison"] = firmware_comparison(plan.daemon.firmware, hil, other)
+    report["firmware_comparison"] = firmware_comparison(plan.daemon.firmware, hil, other, plan.comparison_skipped)
     if uds is not None:
         report["uds_poll"] = uds
     miss_threshold_us = plan.daemon.timing.miss_threshold_us

@@ -6,7 +6,8 @@ configured bitrate (``daemon.main.check_bus_load``, frames sent every cycle at t
 above the 50 % design target it is allowed and said so), a phase outside the period, a wait
 strategy that needs RT priority (spin) where the daemon would not get it
 (``daemon.scheduler.make_waiter``), a duration longer than the road record, and a missing or
-stale C firmware build (both builds run at the shipped rate: ``savgs.bench.timing.measurement``).
+stale C firmware build (both builds run at the shipped rate: ``savgs.bench.timing.measurement``;
+on a network the C codec does not implement, the full car's FD one, only the Python build runs).
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ from daemon.firmware import firmware_codec
 from daemon.main import DaemonConfig, DaemonError, check_bus_load, check_phase, load_daemon_config
 from daemon.scheduler import SchedulerError, make_waiter
 from dbc.bus import load_bus_config as load_daemon_bus_config
-from dbc.codec import load_codec
+from dbc.codec import DbcError, load_codec
 from dbc.contract import control_rate_hz, load_contract, network_dbc_path
+from dbc.csource import check_supported
 from firmware_model.c_law import load_extension
 from firmware_model.step import load_firmware_params
 from savgs.paths import (
@@ -102,6 +104,7 @@ class Plan:
     cyclictest_priority: int
     cpus: tuple[int, ...]
     phase_us: float | None
+    comparison_skipped: str | None = None   # why no run with the other firmware build follows
 
 
 def rt_priority_available(priority: int) -> bool:
@@ -150,19 +153,28 @@ def preflight(req: BenchRequest) -> Plan:
         config = dataclasses.replace(shipped, rate_hz=req.rate_hz)
     bus_config = load_daemon_bus_config(req.bus_config)
     codec = load_codec(network_dbc_path(config.network_path))
+    comparison_skipped = None
     if not math.isclose(req.rate_hz, shipped.rate_hz):
         if config.firmware == "c":
             raise BenchError(f"--firmware c at {req.rate_hz:g} Hz: the C codec is built from the shipped DBC "
                              f"({shipped.rate_hz:g} Hz), the run's DBC is generated at this rate; "
                              "use --firmware python")
+        comparison_skipped = "the run's DBC is generated at this rate; the C codec is built from the shipped one"
     else:
-        try:   # both builds run (the other one as the same-run comparison): the C one must be built
-            firmware_codec("c", codec, str(req.daemon_config))
-            load_extension(load_firmware_params().dtype)
-        except ConfigError as exc:
-            raise BenchError(f"the C firmware is needed for the comparison: {exc}") from None
+        try:
+            check_supported(codec)
+        except DbcError as exc:   # the FD network: Python firmware only, so nothing to compare with
+            if config.firmware == "c":
+                raise BenchError(f"--firmware c: {exc}") from None
+            comparison_skipped = f"no C firmware build for this network: {exc}"
+        else:
+            try:   # both builds run (the other one as the same-run comparison): the C one must be built
+                firmware_codec("c", codec, str(req.daemon_config))
+                load_extension(load_firmware_params().dtype)
+            except ConfigError as exc:
+                raise BenchError(f"the C firmware is needed for the comparison: {exc}") from None
     try:
-        load = check_bus_load(config, bus_config, codec.database)
+        load = check_bus_load(config, bus_config, codec.database, str(req.bus_config))
         check_phase(config)
     except DaemonError as exc:
         raise BenchError(str(exc)) from None
@@ -178,5 +190,5 @@ def preflight(req: BenchRequest) -> Plan:
         raise BenchError(f"--duration {req.duration_s:g} s: scenario {SCENARIO}: {exc}") from None
     return Plan(daemon=config, daemon_data=data, period_us=US_PER_S / req.rate_hz, bus_load=load,
                 bitrate_bps=bus_config.bitrate, cyclictest_priority=priority, cpus=config.realtime.cpu_affinity,
-                phase_us=config.scheduler.phase_us)
+                phase_us=config.scheduler.phase_us, comparison_skipped=comparison_skipped)
 
