@@ -22,7 +22,7 @@ from common.signals import StopFlag
 from daemon.ecu import EcuCore
 from daemon.main import DaemonError, check_phase, load_daemon_config
 from daemon.scheduler import Scheduler
-from daemon.timing import TRACE_NONE, CycleTiming, Histogram, TimingConfig
+from daemon.timing import P99, TRACE_NONE, CycleTiming, Histogram, TimingConfig
 from dbc.busload import LOAD_LIMIT, bus_load
 from dbc.codec import load_codec
 from dbc.contract import resolve_network, write_dbc_at_period
@@ -322,6 +322,8 @@ def nothing_may_start(monkeypatch: pytest.MonkeyPatch) -> None:
     (["--rate-hz", "2000", "--phase-us", "600"], "below the period"),
     (["--duration", "400"], "road record"),
     (["--duration", "0"], "must be a finite number > 0"),
+    (["--uds-pairs", "3"], "needs --uds-poll-hz"),
+    (["--uds-poll-hz", "10", "--uds-pairs", "0"], "--uds-pairs must be >= 1"),
 ])
 def test_bad_requests_are_one_line_and_exit_2_before_anything_starts(
         argv: list[str], match: str, nothing_may_start: None, capsys: pytest.CaptureFixture[str],
@@ -390,3 +392,24 @@ def test_short_bench_run_gives_a_well_formed_report(tmp_path: Path, artifact_pat
     assert written["cycles"] == report["cycles"]
     for png in ("lateness_histograms_1000hz.png", "latency_over_time_1000hz.png"):
         assert (tmp_path / png).stat().st_size > 0
+
+
+@pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare for the isolated bus")
+def test_uds_tester_pairs_alternate_and_give_median_ratios(tmp_path: Path, artifact_path: Path) -> None:
+    """The real tester (savgs.uds_tester, udsoncan over can-isotp) against the real daemon: the first
+    pair is the bench's run and the tester run after it, the second runs the tester first; every
+    ratio is the tester run's p99 over its own pair's run without it, and the medians are theirs."""
+    req = BenchRequest(duration_s=3.0, out_dir=tmp_path, artifact=artifact_path, plots=False,
+                       uds_poll_hz=10.0, uds_pairs=2)
+    uds = measurement.run_bench(req, log=lambda line: None)["uds_poll"]
+    assert uds["tester"]["responses"] > 0 and uds["tester"]["errors"] == 0
+    first, second = uds["pairs"]
+    assert "tester_first" not in first and second["tester_first"] is True
+    assert second["responses"] > 0 and second["errors"] == 0
+    for key in measurement.UDS_RATIO_KEYS:
+        assert first[key] == uds[key]
+        assert uds[f"median_{key}"] == pytest.approx((first[key] + second[key]) / 2)
+    with_p99 = measurement._daemon_hist(json.loads((tmp_path / "daemon_timing_1000hz_uds2_with.json").read_text()),
+                                        "sensor_to_command_us").percentile_us(P99)
+    base_p99 = second["baseline_sensor_to_command_us_p99"]
+    assert second["ratio_sensor_to_command_p99"] == pytest.approx(with_p99 / base_p99)

@@ -69,6 +69,9 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--uds-poll-hz", type=float, default=None, metavar="HZ",
                    help="also run the HIL loop with a UDS tester polling ReadDataByIdentifier at HZ, right after "
                         "the run without it; the report's uds_poll compares the two")
+    t.add_argument("--uds-pairs", type=int, default=1, metavar="N",
+                   help="with --uds-poll-hz: N pairs of runs without and with the tester, in alternating order "
+                        "(uds_poll.pairs and the median p99 ratios; default 1)")
     t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     t.add_argument("--json", action="store_true", help="one JSON object on stdout")
     t.set_defaults(func=run)
@@ -128,6 +131,10 @@ def print_table(r: dict[str, Any]) -> None:
               f"{uds['tester']['errors']} errors): wake late p99 {uds['wake_late_us']['p99']:.0f} us "
               f"(x{uds['ratio_wake_late_p99']:.3f}), sensor-to-command p99 {uds['sensor_to_command_us']['p99']:.0f} us "
               f"(x{uds['ratio_sensor_to_command_p99']:.3f})")
+        if "pairs" in uds:
+            print(f"  {len(uds['pairs'])} pairs, median p99 ratios: "
+                  f"wake late x{uds['median_ratio_wake_late_p99']:.3f}, "
+                  f"sensor-to-command x{uds['median_ratio_sensor_to_command_p99']:.3f}")
     print(f"bench wall time {r['bench']['wall_s']:.0f} s; files in {r['bench']['files_dir']}/..")
 
 
@@ -146,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
                        sim_config=_config(args.sim_config, DEFAULT_SIM_CONFIG, "sim_full.yaml", full),
                        bus_config=_config(args.bus_config, DEFAULT_BUS_CONFIG, "bus_full.yaml", full),
                        plots=not args.no_plots, full_car=full,
-                       firmware=args.firmware, uds_poll_hz=args.uds_poll_hz)
+                       firmware=args.firmware, uds_poll_hz=args.uds_poll_hz, uds_pairs=args.uds_pairs)
     try:
         report = run_bench(req)
     except BenchError as exc:

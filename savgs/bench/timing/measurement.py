@@ -5,7 +5,8 @@ One job: run the measurements in order and write the report, histograms and plot
 as two processes on the isolated bus, random road A whose length is the duration), and with
 ``--uds-poll-hz`` the same HIL run once more with a UDS tester (``savgs.uds_tester poll``, a third
 process on the bus) reading ReadDataByIdentifier at that rate: ``uds_poll`` in the report gives
-its wake-up and sensor-to-command figures and their p99 ratios to the run without it. Run
+its wake-up and sensor-to-command figures and their p99 ratios to the run without it (with
+``--uds-pairs N``, N such pairs in alternating order and the median ratios). Run
 concurrently, cyclictest (SCHED_FIFO 80 on the daemon's CPU) and the daemon (SCHED_FIFO 80 on the
 same CPU) would delay each other's wake-ups: the figures would measure their interference, not the
 kernel and not the daemon. Back to back, both see the same machine within ~2 minutes, which is
@@ -25,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -132,33 +134,69 @@ def firmware_comparison(measured: str, hil: HilRun, other: tuple[str, HilRun] | 
 
 UDS_TESTER_FILE = "uds_tester.json"
 UDS_POLL_MAX_S_PER_RUN_S = 3.0      # the tester's own limit; the orchestrator ends it with the simulator
+UDS_RATIO_KEYS = ("ratio_wake_late_p99", "ratio_sensor_to_command_p99")
+UDS_PAIR_KEYS = (*UDS_RATIO_KEYS, "baseline_wake_late_us_p99", "baseline_sensor_to_command_us_p99")
 
 
-def _uds_poll(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_timing: dict[str, Any],
-              cpus: tuple[int, ...]) -> dict[str, Any]:
-    """The HIL run again with a UDS tester polling at ``req.uds_poll_hz`` (pinned off the daemon's
-    ``cpus``, as a separate tester device would be); figures against the run without it."""
+def _uds_hil(req: BenchRequest, files: RateFiles, out: Path, tag: str, cpus: tuple[int, ...],
+             tester: bool) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+    """One HIL run with the UDS tester polling at ``req.uds_poll_hz`` (pinned off the daemon's
+    ``cpus``, as a separate tester device would be), or without it: (the tester's result, the
+    daemon's timing)."""
     workdir = Path(tempfile.mkdtemp(prefix="savgs-bench-uds-"))
-    hil_req = dataclasses.replace(_hil_request(req, files, workdir), extra_cmd_templates=((
+    hil_req = _hil_request(req, files, workdir)
+    if not tester:
+        return None, _hil_run(hil_req, workdir, out, tag)[1]
+    hil_req = dataclasses.replace(hil_req, extra_cmd_templates=((
         sys.executable, "-m", "savgs.uds_tester", "poll", "{daemon_yaml}", "{bus_yaml}", repr(req.uds_poll_hz),
         repr(UDS_POLL_MAX_S_PER_RUN_S * req.duration_s), str(workdir / UDS_TESTER_FILE),
         ",".join(str(c) for c in sorted(other_cpus(cpus)))),))
     try:
-        _, timing = _hil_run(hil_req, workdir, out, f"{tag}_uds")
-        tester = json.loads((out / f"uds_tester_{tag}_uds.json").read_text())
+        _, timing = _hil_run(hil_req, workdir, out, tag)
+        return json.loads((out / f"uds_tester_{tag}.json").read_text()), timing
     except (OSError, ValueError) as exc:
-        raise BenchError(f"the UDS tester left no result ({exc}); its log: {out}/extra_{tag}_uds.log") from None
-    figures = {}
+        raise BenchError(f"the UDS tester left no result ({exc}); its log: {out}/extra_{tag}.log") from None
+
+
+def _uds_figures(with_timing: dict[str, Any], without_timing: dict[str, Any]) -> dict[str, Any]:
+    figures: dict[str, Any] = {}
     for key in ("wake_late_us", "sensor_to_command_us"):
-        with_tester = _daemon_hist(timing, key)
-        without = _daemon_hist(base_timing, key)
+        with_tester = _daemon_hist(with_timing, key)
+        without = _daemon_hist(without_timing, key)
         figures[key] = {"p50": with_tester.percentile_us(0.5), "p99": with_tester.percentile_us(P99),
                         "max": with_tester.max_ns / 1e3}
         base_p99 = without.percentile_us(P99)
         ratio = with_tester.percentile_us(P99) / base_p99 if base_p99 else None
         figures[f"ratio_{key.removesuffix('_us')}_p99"] = ratio
         figures[f"baseline_{key}_p99"] = base_p99
-    return {"poll_hz": req.uds_poll_hz, "tester": tester, **figures}
+    return figures
+
+
+def _uds_poll(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_timing: dict[str, Any],
+              cpus: tuple[int, ...], log: Log) -> dict[str, Any]:
+    """The HIL run again with the UDS tester, against the run without it (``base_timing``); with
+    ``req.uds_pairs`` > 1 that many pairs, each further pair run in alternating order (tester
+    second, then first, ...) so that drift between runs minutes apart cancels in the median."""
+    tester, timing = _uds_hil(req, files, out, f"{tag}_uds", cpus, tester=True)
+    report = {"poll_hz": req.uds_poll_hz, "tester": tester, **_uds_figures(timing, base_timing)}
+    if req.uds_pairs == 1:
+        return report
+    pairs = [{k: report[k] for k in UDS_PAIR_KEYS}]
+    for i in range(1, req.uds_pairs):
+        tester_first = i % 2 == 1
+        log(f"UDS pair {i + 1}/{req.uds_pairs}: {'with' if tester_first else 'without'} the tester first")
+        runs = {}
+        for with_tester in ((True, False) if tester_first else (False, True)):
+            runs[with_tester] = _uds_hil(req, files, out, f"{tag}_uds{i + 1}_{'with' if with_tester else 'without'}",
+                                         cpus, tester=with_tester)
+        figures = _uds_figures(runs[True][1], runs[False][1])
+        pairs.append({"tester_first": tester_first, "responses": runs[True][0]["responses"],
+                      "errors": runs[True][0]["errors"], **{k: figures[k] for k in UDS_PAIR_KEYS}})
+    report["pairs"] = pairs
+    for key in UDS_RATIO_KEYS:
+        ratios = [p[key] for p in pairs if p[key] is not None]
+        report[f"median_{key}"] = statistics.median(ratios) if ratios else None
+    return report
 
 
 def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
@@ -179,7 +217,8 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
     raw = out / f"{CYCLICTEST_FILE.removesuffix('.txt')}_{rate_tag}.txt"
     workdir = Path(tempfile.mkdtemp(prefix="savgs-bench-hil-"))
     hil_req = _hil_request(req, files, workdir)
-    runs = 3 if req.uds_poll_hz is not None else 2      # cyclictest, HIL (, HIL with the UDS tester)
+    # cyclictest, HIL (, HIL with the UDS tester, and two more per further pair)
+    runs = 2 if req.uds_poll_hz is None else 1 + 2 * req.uds_pairs
     busy_s = runs * req.duration_s + (runs - 1) * TRACE_EXTRA_S + CYCLICTEST_GRACE_S
     with sigterm_as_interrupt(), cpu_load(req.load, busy_s, log) as n_load, pm_qos_zero_latency() as qos:
         log(f"cyclictest {' '.join(ct_cmd[1:])}")
@@ -197,7 +236,7 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
         uds = None
         if req.uds_poll_hz is not None:
             log(f"HIL {SCENARIO} {req.duration_s:g} s again, with a UDS tester polling at {req.uds_poll_hz:g} Hz")
-            uds = _uds_poll(req, files, out, rate_tag, daemon_timing, plan.cpus)
+            uds = _uds_poll(req, files, out, rate_tag, daemon_timing, plan.cpus, log)
     report = build_report(req, plan, files, ct_cmd, ct, ct_cpu, hil, daemon_timing, n_load, qos)
     report["firmware"] = plan.daemon.firmware
     report["firmware_comparison"] = firmware_comparison(plan.daemon.firmware, hil, other, plan.comparison_skipped)

@@ -90,6 +90,7 @@ class BenchRequest:
     plots: bool = True
     full_car: bool = False                # the four-corner car on the CAN FD network (daemon/sim/bus configs: full)
     uds_poll_hz: float | None = None      # also a HIL run with a UDS tester polling ReadDataByIdentifier at this rate
+    uds_pairs: int = 1                    # runs without/with the tester, alternating order; the median ratio counts
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +129,8 @@ def preflight(req: BenchRequest) -> Plan:
         raise BenchError(f"--duration must be a finite number > 0 s, got {req.duration_s}")
     if req.uds_poll_hz is not None and not (math.isfinite(req.uds_poll_hz) and req.uds_poll_hz > 0):
         raise BenchError(f"--uds-poll-hz must be a finite number > 0, got {req.uds_poll_hz}")
+    if req.uds_pairs < 1 or (req.uds_pairs > 1 and req.uds_poll_hz is None):
+        raise BenchError(f"--uds-pairs must be >= 1 and needs --uds-poll-hz, got {req.uds_pairs}")
     data = read_yaml(req.daemon_config)   # a merge patch (daemon_full.yaml) resolved against its base
     if data.get("network") is not None:   # the run's copy lives elsewhere: the network by absolute path
         data["network"] = str((Path(req.daemon_config).resolve().parent / data["network"]).resolve())
