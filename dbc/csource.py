@@ -36,7 +36,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import math
-import os
 import re
 import sys
 from pathlib import Path
@@ -47,6 +46,7 @@ from cantools.database.can.c_source import CodeGenMessage, CodeGenSignal
 from cantools.database.can.c_source import generate as cantools_generate
 
 from common.atomic import write_files
+from common.paths import portable_path
 from dbc.codec import COUNTER_SIGNAL, CRC_SIGNAL, DEFAULT_DBC_PATH, HALF, Codec, DbcError, load_database
 from dbc.e2e import COUNTER_BYTE, COUNTER_MASK, COUNTER_MODULO, CRC_BYTE, PROFILE2
 
@@ -66,15 +66,10 @@ MASK_BITS = 32                             # out-of-range flags fit one uint32_t
 EXIT_BAD_INPUT = 2
 
 
-def _shown_path(path: Path) -> str:
-    shown = os.path.relpath(path.resolve(), Path.cwd())
-    return str(path.resolve()) if shown.startswith("..") else shown
-
-
 def stamp(dbc_path: str | Path) -> str:
     """The comment line naming the DBC and its sha256."""
     p = Path(dbc_path)
-    return f" * {STAMP_PREFIX} {_shown_path(p)} sha256={hashlib.sha256(p.read_bytes()).hexdigest()}\n"
+    return f" * {STAMP_PREFIX} {portable_path(p)} sha256={hashlib.sha256(p.read_bytes()).hexdigest()}\n"
 
 
 def crc_table() -> list[int]:

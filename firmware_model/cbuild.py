@@ -27,6 +27,7 @@ from pathlib import Path
 
 from common.ccompiler import BuildError, find_compiler
 from common.config import ConfigError, file_sha256
+from common.paths import resolve_portable
 
 # The warning contract: strict C99, every warning an error.
 C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
@@ -46,7 +47,7 @@ def check_stamps(source_dir: str | Path) -> int:
         for m in STAMP_RE.finditer(src.read_text(errors="replace")):
             path, expected = m.group("path"), m.group("sha")
             try:
-                actual = file_sha256(path)
+                actual = file_sha256(resolve_portable(path))
             except OSError:
                 raise ConfigError(str(src), path, "stale generated source: its input is missing; "
                                   "regenerate (make firmware)") from None

@@ -18,8 +18,8 @@ Every generated file names its inputs and their sha256 (``savgs-input: PATH sha2
 the artifact, firmware.yaml, actuator.yaml — the SL speed limit —, vehicle.yaml,
 controller.yaml), so ``firmware_model.cbuild`` refuses to compile sources that are stale
 against a changed input. Output is a pure function of the input files and options: no date,
-no absolute path of the checkout when the inputs lie under the working directory, so
-regenerating gives the same bytes.
+no absolute path of the checkout when the inputs lie under it (paths relative to the folder
+holding ``config/``, whatever the working directory), so regenerating gives the same bytes.
 
     python -m firmware_model.codegen --out out/firmware [--artifact out/controller.json]
         [--dtype float32|float64] [--corner rear] [--firmware F] [--actuator A] [--vehicle V]
@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import os
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ import numpy as np
 
 from common.atomic import write_files
 from common.config import ConfigError, file_sha256
+from common.paths import portable_path
 from firmware_model.artifact import controller_config_hash, load_artifact
 from firmware_model.step import (
     DEFAULT_ARTIFACT,
@@ -70,21 +70,15 @@ VALUES_PER_LINE = 4
 class Input:
     """One file a generated source was made from."""
 
-    path: str      # as recorded: relative to the working directory when under it
+    path: str      # as recorded: common.paths.portable_path (relative to the folder holding config/)
     sha256: str
 
 
 def input_of(path: str | Path) -> Input:
-    """The stamp of ``path``: its bytes' sha256 and a location that does not depend on the checkout."""
-    p = Path(path)
+    """The stamp of ``path``: its bytes' sha256 and a location that depends on neither the checkout
+    nor the working directory (``common.paths.portable_path``)."""
     try:
-        shown = os.path.relpath(p.resolve(), Path.cwd())
-    except ValueError:
-        shown = str(p.resolve())
-    if shown.startswith(".."):
-        shown = str(p.resolve())
-    try:
-        return Input(shown, file_sha256(p))
+        return Input(portable_path(path), file_sha256(Path(path)))
     except OSError as exc:
         raise ConfigError(str(path), "", f"cannot read: {exc.strerror}") from None
 

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from common.atomic import write_files
 from common.config import ConfigError, file_sha256
 from daemon.main import load_daemon_config, load_network, make_control_laws
-from dbc import csource
+from dbc import ccodec, csource
 from dbc.logs import read_meta
 from firmware_model import c_law, cbuild, codegen
 from firmware_model.artifact import write_artifact
@@ -76,7 +76,7 @@ def _generate(out: Path, artifact_path: Path, dtype: str) -> Path:
     return out
 
 
-def test_sources_are_reproducible_and_carry_their_inputs_sha(tmp_path, artifact_path):
+def test_sources_are_reproducible_and_carry_their_inputs_sha(tmp_path, artifact_path, monkeypatch):
     a = _generate(tmp_path / "a", artifact_path, "float32")
     b = _generate(tmp_path / "b", artifact_path, "float32")
     names = sorted(p.name for p in a.iterdir())
@@ -89,6 +89,17 @@ def test_sources_are_reproducible_and_carry_their_inputs_sha(tmp_path, artifact_
     assert f'SAVGS_FW_ARTIFACT_SHA256 "{art_sha}"' in (a / "savgs_fw_model.h").read_text()
     for name in ("savgs_dbc.c", "savgs_dbc.h", "savgs_codec.c", "savgs_e2e.c"):
         assert dbc_sha in (a / name).read_text(), name
+    # ... from another working directory too: the stamps name the inputs relative to the project
+    # (common.paths.portable_path), so the compiled codec is not stale when run outside the checkout
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    d = _generate(tmp_path / "d", artifact_path, "float32")
+    for name in names:
+        assert (d / name).read_bytes() == (a / name).read_bytes(), name
+    ccodec.load_extension()                  # DbcError if stale from here
+    c_law.load_extension("float64")
+    monkeypatch.chdir(REPO)
     # another precision is another firmware
     c = _generate(tmp_path / "c", artifact_path, "float64")
     assert (c / "savgs_fw_model.c").read_bytes() != (a / "savgs_fw_model.c").read_bytes()
