@@ -217,8 +217,8 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
     raw = out / f"{CYCLICTEST_FILE.removesuffix('.txt')}_{rate_tag}.txt"
     workdir = Path(tempfile.mkdtemp(prefix="savgs-bench-hil-"))
     hil_req = _hil_request(req, files, workdir)
-    # cyclictest, HIL (, HIL with the UDS tester, and two more per further pair)
-    runs = 2 if req.uds_poll_hz is None else 1 + 2 * req.uds_pairs
+    # cyclictest, HIL, (HIL with the other firmware,) (HIL with the UDS tester, two more per further pair)
+    runs = 2 + (plan.comparison_skipped is None) + (0 if req.uds_poll_hz is None else 2 * req.uds_pairs - 1)
     busy_s = runs * req.duration_s + (runs - 1) * TRACE_EXTRA_S + CYCLICTEST_GRACE_S
     with sigterm_as_interrupt(), cpu_load(req.load, busy_s, log) as n_load, pm_qos_zero_latency() as qos:
         log(f"cyclictest {' '.join(ct_cmd[1:])}")
