@@ -402,10 +402,12 @@ def test_uds_tester_pairs_alternate_and_give_median_ratios(tmp_path: Path, artif
     req = BenchRequest(duration_s=3.0, out_dir=tmp_path, artifact=artifact_path, plots=False,
                        uds_poll_hz=10.0, uds_pairs=2)
     uds = measurement.run_bench(req, log=lambda line: None)["uds_poll"]
-    assert uds["tester"]["responses"] > 0 and uds["tester"]["errors"] == 0
+    # the tester is answered; a rare request lost in a run (udsoncan's P2 timeout: seen once in ~90
+    # and once in ~280 on udp_multicast) is the tester's figure to report, not this test's subject
+    assert uds["tester"]["responses"] > 10 * uds["tester"]["errors"]
     first, second = uds["pairs"]
     assert "tester_first" not in first and second["tester_first"] is True
-    assert second["responses"] > 0 and second["errors"] == 0
+    assert second["responses"] > 10 * second["errors"]
     for key in measurement.UDS_RATIO_KEYS:
         assert first[key] == uds[key]
         assert uds[f"median_{key}"] == pytest.approx((first[key] + second[key]) / 2)
