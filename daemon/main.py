@@ -83,7 +83,7 @@ from dbc.bus import (
     load_bus_config,
     open_bus,
 )
-from dbc.busload import bus_load
+from dbc.busload import MissingDataBitrate, bus_load
 from dbc.codec import Codec
 from dbc.contract import DEFAULT_NETWORK_PATH, Network, control_rate_hz, load_contract
 from dbc.logs import (
@@ -216,7 +216,7 @@ def check_bus_load(config: DaemonConfig, bus_config: BusConfig, codec_database: 
     (``bus_source``) without the data bitrate the network's CAN FD frames need."""
     try:
         load = bus_load(codec_database, bus_config.bitrate, config.rate_hz, bus_config.data_bitrate).load_worst_case
-    except ValueError as exc:   # a classic bus config under an FD network
+    except MissingDataBitrate as exc:   # a classic bus config under an FD network
         raise DaemonError(f"{bus_source}: data_bitrate: not set, but the network's {exc} "
                           "(the full car: --bus-config config/bus_full.yaml)") from None
     if load > FULL_LOAD:

@@ -70,6 +70,10 @@ FD_CRC17_MAX_DLC = 16
 FD_TRAILER_BITS = 13
 
 
+class MissingDataBitrate(ValueError):
+    """An FD frame with bit-rate switch and no data bitrate to send its data phase at."""
+
+
 @dataclass(frozen=True, slots=True)
 class FrameLoad:
     """One frame's row of the bus-load table (``bits`` = nominal + data phase bits)."""
@@ -143,7 +147,7 @@ def bus_load(database: Database, bitrate_bps: int = DEFAULT_BITRATE_BPS,
     ``GenMsgCycleTime`` by ``1 / rate_hz``. CAN FD frames with bit-rate switch (DBC attribute
     ``CANFD_BRS``, default 1) send their data phase at ``data_bitrate_bps``. Raises
     ``ValueError`` naming the frame if a frame has no cycle time or uses a 29-bit ID, if an FD
-    frame with bit-rate switch meets no data rate, or if a rate is not positive.
+    frame with bit-rate switch meets no data rate (``MissingDataBitrate``), or if a rate is not positive.
     """
     if bitrate_bps <= 0:
         raise ValueError(f"bitrate must be > 0 bit/s, got {bitrate_bps}")
@@ -158,7 +162,7 @@ def bus_load(database: Database, bitrate_bps: int = DEFAULT_BITRATE_BPS,
         if not msg.cycle_time:
             raise ValueError(f"frame {msg.name}: no GenMsgCycleTime, worst-case load undefined")
         if msg.is_fd and _brs(msg) and data_bitrate_bps is None:
-            raise ValueError(f"frame {msg.name}: CAN FD with bit-rate switch needs a data bitrate")
+            raise MissingDataBitrate(f"frame {msg.name}: CAN FD with bit-rate switch needs a data bitrate")
         cycles_s[msg.name] = msg.cycle_time / MS_PER_S
     fastest_s = min(cycles_s.values(), default=0.0)
     rows = []
