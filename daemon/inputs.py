@@ -52,7 +52,8 @@ value, is not latched, no ``degrade`` rule holds on its values, and its age
 ``now_s - timestamp_s`` is within ``[-future_tolerance_s, timeout_periods * GenMsgCycleTime]``
 (timeout measured from the frame's bus timestamp, DESIGN.md §6). An input that is not fresh
 while the ECU itself stalled (``own_stall``, set by ``daemon.ecu``) is reported as the ECU's
-stall, not as the input's timeout.
+stall, not as the input's timeout; one still not fresh once the stall is over (a sensor that fell
+silent during it) is then counted as its own timeout as well.
 """
 
 from __future__ import annotations
@@ -106,9 +107,9 @@ class InputState:
                  "discarded_cycles", "error_count", "faults", "format_faults", "frame_id", "frames_accepted",
                  "frames_passed", "freshness_faults", "latched", "name", "pending", "pending_degraded", "pending_ts",
                  "plaus_events", "plaus_faults", "range_faults", "rate", "rate_faults", "rules", "seen_timestamp_s",
-                 "signals", "stall_events", "time_faults", "timed_out", "timeout_events", "timeout_s", "timestamp_s",
-                 "valid", "window_auth", "window_counter", "window_crc", "window_drive", "window_format",
-                 "window_plaus", "window_range", "window_rate", "window_timeout")
+                 "signals", "stall_events", "stall_timed_out", "time_faults", "timed_out", "timeout_events",
+                 "timeout_s", "timestamp_s", "valid", "window_auth", "window_counter", "window_crc", "window_drive",
+                 "window_format", "window_plaus", "window_range", "window_rate", "window_timeout")
 
     def __init__(self, name: str, frame_id: int, timeout_s: float, max_delta_counter: int,
                  counter_modulo: int, rate: FrameRateCheck | None = None,
@@ -132,6 +133,7 @@ class InputState:
         self.latched = False
         self.valid = False
         self.timed_out = True
+        self.stall_timed_out = False                    # the current timeout began in the ECU's own stall
         self.frames_accepted = 0      # cycles whose values were taken (the newest clean frame of each)
         self.frames_passed = 0        # frames that passed every check
         self.discarded_cycles = 0     # cycles whose clean frames were thrown away beside a faulty one
@@ -338,13 +340,17 @@ class InputValidity:
                 if not state.timed_out:
                     if stall:
                         state.stall_events += 1
+                        state.stall_timed_out = True
                     else:
                         state.timeout_events += 1
+                elif state.stall_timed_out and not stall:
+                    state.stall_timed_out = False   # still silent after the ECU's stall: its own timeout
+                    state.timeout_events += 1
                 state.timed_out = True
                 if not stall:
                     state.window_timeout = True
             else:
-                state.timed_out = False
+                state.timed_out = state.stall_timed_out = False
             state.valid = fresh and not state.latched and not state.degraded
             all_valid = all_valid and state.valid
         self.all_valid = all_valid

@@ -195,6 +195,35 @@ def test_timeout_boundary_from_the_frame_timestamp(codec: Codec) -> None:
     assert all(s.timeout_events == 1 for s in v.inputs)   # counted once per episode
 
 
+def test_a_timeout_in_the_ecus_own_stall_is_the_stall_until_the_stall_is_over(codec: Codec) -> None:
+    """The ECU did not run for 10 periods; the frames kept coming (its backlog), but BODY_ACC's node
+    fell silent meanwhile: a stall while the ECU is stalled, its own timeout once the ECU runs again."""
+    v = make_validity(codec)
+    silent_from = 4
+
+    def cycle(k: int, first: int, stall: bool) -> None:
+        t = T0 + k * PERIOD_S
+        for j in range(first, k + 1):
+            for name in NOMINAL:
+                if name != "BODY_ACC" or j < silent_from:
+                    v.ingest(frame(codec, name, j % 16, T0 + j * PERIOD_S), t)
+        v.own_stall = stall
+        v.update(t)
+
+    cycle(0, 0, False)
+    cycle(1, 1, False)
+    v.clear_window()                            # the start-up cycle's (the first frames only synchronise)
+    cycle(12, 2, True)                          # the backlog of 10 periods drained at once
+    body = v.by_name["BODY_ACC"]
+    assert body.timed_out and body.stall_events == 1 and body.timeout_events == 0 and not body.window_timeout
+    assert all(not s.timed_out for s in v.inputs if s is not body)
+    cycle(13, 13, False)                        # the ECU runs again, BODY_ACC still silent
+    assert body.timed_out and body.timeout_events == 1 and body.window_timeout
+    cycle(14, 14, False)
+    assert body.timeout_events == 1 and body.stall_events == 1   # once per episode
+    assert all(s.timeout_events == 0 and s.stall_events == 0 and not s.timed_out for s in v.inputs if s is not body)
+
+
 def test_error_hysteresis_latches_at_limit_and_recovers_at_level(codec: Codec) -> None:
     v = make_validity(codec)
     c, t = feed(v, codec, "BODY_ACC", 2)
