@@ -190,7 +190,9 @@ class SecOc:
 class AuthSender:
     """The freshness values of the frames one node sends: never repeated, never lowered.
     ``offset_s``: added to a frame's timestamp to give the network's time base (a node that runs in
-    virtual time: the wall-clock time of its virtual 0)."""
+    virtual time: the wall-clock time of its virtual 0). ``timestamp_s`` is the frame's slot (its
+    sample instant), not the moment of sending: a node that sends late periods in a burst at one
+    send time would count each on from the last and keep that lead for good."""
 
     __slots__ = ("_last", "_secoc", "offset_s")
 

@@ -90,3 +90,17 @@ def cfg() -> hinf.HinfConfig:
 def design(cfg: hinf.HinfConfig) -> hinf.HinfDesign:
     """The H-inf design of the NOMINAL corner (once per session)."""
     return hinf.synthesise(NOMINAL, cfg)
+
+
+@pytest.fixture(scope="session")
+def axle_artifacts(tmp_path_factory):
+    """Front and rear controllers synthesised from the project's config (§4.3: front with the rear weights)."""
+    from firmware_model.artifact import write_artifact
+    from savgs.synthesis import synthesise_artifact
+
+    d = tmp_path_factory.mktemp("full_car_controllers")
+    paths = {}
+    for axle in ("front", "rear"):
+        art = synthesise_artifact(CONTROLLER_YAML, CONFIG / "vehicle.yaml", axle).artifact
+        paths[axle] = str(write_artifact(d / f"controller_{axle}.json", art))
+    return paths

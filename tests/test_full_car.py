@@ -13,7 +13,6 @@ import yaml
 from scipy import signal
 
 from common.config import ConfigError
-from firmware_model.artifact import write_artifact
 from firmware_model.full_car import axle_artifact, load_full_car, pitch_dynamic_index
 from savgs import full_car_mil as fcm
 from savgs import mil
@@ -31,19 +30,6 @@ TEETH_CHECK_S = 2.6  # bump scenario: front wheels off the bump, rear wheels on 
 @pytest.fixture(scope="module")
 def car():
     return load_full_car(CONFIG / "full_car.yaml")
-
-
-@pytest.fixture(scope="module")
-def axle_artifacts(tmp_path_factory):
-    """Front and rear controllers synthesised from the project's config (§4.3: front with the rear weights)."""
-    from savgs.synthesis import synthesise_artifact
-
-    d = tmp_path_factory.mktemp("full_car_controllers")
-    paths = {}
-    for axle in ("front", "rear"):
-        art = synthesise_artifact(CONFIG / "controller.yaml", CONFIG / "vehicle.yaml", axle).artifact
-        paths[axle] = str(write_artifact(d / f"controller_{axle}.json", art))
-    return paths
 
 
 def _zeros(n):

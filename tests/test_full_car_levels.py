@@ -19,7 +19,7 @@ from savgs.runners.full_car import CornerFault, FullLevelRequest, run_full
 from sim_bridge.full_car_node import FullCarTruth, node_for_config
 from sim_bridge.node import SimNode, load_sim_config
 from tests.conftest import CONFIG, REPO
-from tests.test_full_car import _full_car_copy, axle_artifacts  # noqa: F401  (the module fixture)
+from tests.test_full_car import _full_car_copy
 
 PERIOD_S = 1e-3
 
@@ -78,7 +78,7 @@ def test_ground_truth_round_trips(node, tmp_path):
     assert back.corners == truth.corners and np.array_equal(back.out_c, truth.out_c)
 
 
-def test_sil_bump_matches_mil(axle_artifacts):  # noqa: F811
+def test_sil_bump_matches_mil(axle_artifacts):
     """Same road, noise streams and controllers: the wire (quantisation, E2E, validity, one
     daemon cycle for four corners) changes the CM acceleration RMS ratio by < 2 % (issue 12)."""
     req = fcm.FullCarRequest(scenario="bump", duration_s=3.0, artifacts=axle_artifacts)
@@ -99,7 +99,7 @@ def test_sil_bump_matches_mil(axle_artifacts):  # noqa: F811
 
 @pytest.mark.parametrize(("domain", "held"), [("corner", {"FL"}), ("axle", {"FL", "FR"}),
                                               ("vehicle", {"FL", "FR", "RL", "RR"})])
-def test_corner_fault_reaches_its_domain_and_recovers(axle_artifacts, domain, held):  # noqa: F811
+def test_corner_fault_reaches_its_domain_and_recovers(axle_artifacts, domain, held):
     req = fcm.FullCarRequest(scenario="bump", duration_s=0.75, artifacts=axle_artifacts)
     fault = CornerFault("FL", "silent", 0.3, 0.45)   # then 100 clean cycles of debounce before the end
     rep = run_full(FullLevelRequest(req, level="sil", fault=fault, fault_domain=domain)).report()
@@ -111,7 +111,7 @@ def test_corner_fault_reaches_its_domain_and_recovers(axle_artifacts, domain, he
     assert rep["fault_domain"] == domain
 
 
-def test_crc_fault_is_never_used(axle_artifacts):  # noqa: F811
+def test_crc_fault_is_never_used(axle_artifacts):
     req = fcm.FullCarRequest(scenario="bump", duration_s=0.7, artifacts=axle_artifacts)
     fault = CornerFault("RR", "crc", 0.3, 0.4)
     rep = run_full(FullLevelRequest(req, level="sil", fault=fault, fault_domain="corner")).report()
@@ -128,7 +128,7 @@ def test_shipped_daemon_config_runs_the_full_network():
     assert cfg.ecu.supervisor == quarter.ecu.supervisor
 
 
-def test_cli_full_sil_json(tmp_path, axle_artifacts):  # noqa: F811
+def test_cli_full_sil_json(tmp_path, axle_artifacts):
     def edit(d):
         for axle, path in axle_artifacts.items():
             d["axles"][axle]["controller_artifact"] = path

@@ -21,7 +21,6 @@ from savgs.replay import CMD_FRAME, read_log, recorder_gaps
 from savgs.runners.full_car import FullLevelRequest, hil_request
 from sim_bridge.full_car_roads import full_car_inputs
 from tests.conftest import CONFIG
-from tests.test_full_car import axle_artifacts  # noqa: F401  (the module fixture)
 
 pytestmark = pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare")
 RUN_S = 3.0
@@ -29,7 +28,7 @@ DAEMON_FULL = CONFIG / "daemon_full.yaml"
 
 
 @pytest.fixture(scope="module")
-def hil_run(tmp_path_factory, axle_artifacts):  # noqa: F811
+def hil_run(tmp_path_factory, axle_artifacts):
     from firmware_model.full_car import load_full_car
 
     req = FullLevelRequest(fcm.FullCarRequest(scenario="road_a", duration_s=RUN_S, artifacts=axle_artifacts),

@@ -1,6 +1,7 @@
 """HIL on a real bus across OS processes (issue 4): the daemon and the simulator (or a fault
 injector) on udp_multicast inside a lo-only network namespace made by the launcher, every
-frame recorded by python-can's candump writer and checked afterwards.
+frame recorded by python-can's candump writer; the checks read the daemon's own consumption log,
+which loses no frame.
 
 Timing figures are printed for the closing note, never asserted against the wall clock:
 "SAFE within 10 ms" is checked as a number of daemon cycles (the daemon sends one command
@@ -42,15 +43,6 @@ def _request(tmp_path: Path, artifact_path: Path, **kw) -> HilRequest:
     return HilRequest(**base)
 
 
-def _frames(log: Path) -> list[tuple[float, str, dict, int | None]]:
-    codec = load_codec()
-    rows = []
-    for msg in can.LogReader(str(log)):
-        d = codec.decode(msg)
-        rows.append((msg.timestamp, d.name, d.signals, d.counter))
-    return rows
-
-
 def _commands(rows):
     codec = load_codec()
     modes = codec.choices("SAVGS_CMD", "Mode")
@@ -58,9 +50,24 @@ def _commands(rows):
             if n == "SAVGS_CMD"]
 
 
+def _daemon_rows(log: Path) -> list[tuple[float, str, dict, int | None]]:
+    """Rows (time, frame, signals, counter) from the daemon's own consumption log (every command it sent, every frame
+    it drained; the bus recorder loses frames on a loaded machine, which made a recovery look
+    shorter than the debounce, and a lost run of 15 frames look like a repeated counter): the
+    sensor frames it drained and the frames it sent, its own udp_multicast echoes left out."""
+    codec = load_codec()
+    sensor_ids = {codec.frame(name).frame_id for name in SENSOR_FRAMES}
+    rows = []
+    for msg in can.LogReader(str(log)):
+        if msg.is_rx == (msg.arbitration_id in sensor_ids):
+            d = codec.decode(msg)
+            rows.append((msg.timestamp, d.name, d.signals, d.counter))
+    return rows
+
+
 def test_kill_and_restart_the_simulator(tmp_path, artifact_path):
     run = run_hil(_request(tmp_path, artifact_path, kill_sim_at_s=6.0, restart_sim_at_s=7.0))
-    rows = _frames(run.record_path)
+    rows = _daemon_rows(run.daemon_record_path)
     cmds = _commands(rows)
     sensor_t = sorted(t for t, n, _, _ in rows if n in SENSOR_FRAMES)
     gaps = [(b - a, a) for a, b in itertools.pairwise(sensor_t)]
@@ -90,12 +97,12 @@ def test_bad_frames_are_never_used(tmp_path, artifact_path, fault):
     start_s, end_s = 1.0, 1.5           # after the daemon's first ACTIVE command
     template = (sys.executable, str(INJECTOR), "{bus_yaml}", "60.0", fault, repr(start_s), repr(end_s))
     run = run_hil(_request(tmp_path, artifact_path, sim_cmd_template=template))
-    rows = _frames(run.record_path)
+    rows = _daemon_rows(run.daemon_record_path)
     cmds = _commands(rows)
     body = [(t, s, c) for t, n, s, c in rows if n == "BODY_ACC"]
     codec = load_codec()
-    bad_t = [msg.timestamp for msg in can.LogReader(str(run.record_path))
-             if msg.arbitration_id == codec.frame("BODY_ACC").frame_id and not codec.decode(msg).usable]
+    bad_t = [msg.timestamp for msg in can.LogReader(str(run.daemon_record_path))
+             if msg.is_rx and msg.arbitration_id == codec.frame("BODY_ACC").frame_id and not codec.decode(msg).usable]
     if fault == "counter":  # usable on its own; bad only as a repeat
         bad_t = [t for (t, _, c), (_, _, c_prev) in zip(body[1:], body[:-1], strict=True) if c == c_prev]
     assert bad_t, "the injector sent no bad frame"

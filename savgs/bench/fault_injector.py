@@ -2,7 +2,8 @@
 faults`` and of the HIL fault tests on a real bus.
 
 One job: play the quarter car's input frames of the wire contract (``dbc.contract``: BODY_ACC,
-WHEEL_NODE, ACT_DRIVE) at their cycle time with constant, plausible values and, inside a time
+WHEEL_NODE, ACT_DRIVE) at their cycle time, on the simulator's sensor grid (a slot it missed is
+skipped, never sent late in a burst), with constant, plausible values and, inside a time
 window, inject one fault (with the simulator's RT setup, config/sim.yaml ``realtime``). The
 window is timed from the first ACTIVE command it hears, so a daemon slow to start on a loaded
 machine still meets the fault in ACTIVE. Faulty frames carry a
@@ -92,18 +93,25 @@ def is_active_command(msg: can.Message, codec: Codec, cmd_id: int, mode_signals:
 
 def paced_fault_run(bus_yaml: str | Path, max_duration_s: float, start_s: float, end_s: float,
                     is_active: Callable[[can.Message], bool],
-                    period: Callable[[bool], tuple[list[can.Message], int]]) -> dict[str, Any]:
-    """The injectors' loop: on the bus of ``bus_yaml``, every ``PERIOD_S`` send ``period(in_fault)``'s
-    frames (the second value: how many are faulty), the fault window ``start_s``..``end_s`` after the
-    first frame ``is_active`` accepts; stop ``TAIL_S`` after the window or at ``max_duration_s``.
-    Returns the report: wall-clock (``time.time()``) times of ACTIVE, the window and the first and
-    last faulty frame."""
+                    period: Callable[[bool, float], tuple[list[can.Message], int]],
+                    tail_s: float = TAIL_S) -> dict[str, Any]:
+    """The injectors' loop: on the bus of ``bus_yaml``, every ``PERIOD_S`` on the simulator's sensor
+    grid send ``period(in_fault, due_s)``'s frames (the second value: how many are faulty; ``due_s``: the
+    period's slot on the bus clock, ``time.time()``, so freshness follows the grid and not a late
+    send), the fault window ``start_s``..``end_s`` after the first frame ``is_active`` accepts; stop
+    ``tail_s`` after the window or at ``max_duration_s``. Returns the report: wall-clock
+    (``time.time()``) times of ACTIVE, the window and the first and last faulty frame, and the
+    slots skipped because the injector itself ran late (``skipped_slots``)."""
     cfg = yaml.safe_load(Path(bus_yaml).read_text())
     iface = cfg["interface"]
     report: dict[str, Any] = {"active_s": None, "window_start_s": None, "window_end_s": None,
-                              "first_faulty_s": None, "last_faulty_s": None}
+                              "first_faulty_s": None, "last_faulty_s": None, "skipped_slots": 0}
     with can.Bus(interface=iface, fd=cfg.get("fd", False), **cfg[iface]) as bus:
-        t0 = time.monotonic()
+        # the sensors' grid of the simulator (config/sim.yaml align_to_grid): slots at multiples of the
+        # period on CLOCK_REALTIME, where the daemon's input wait expects them (daemon.yaml phase_us)
+        wall0_s = math.ceil(time.time() / PERIOD_S) * PERIOD_S
+        t0 = time.monotonic() + (wall0_s - time.time())
+        time.sleep(max(0.0, t0 - time.monotonic()))
         t_active = None
         k = 0
         while (now := time.monotonic()) - t0 < max_duration_s:
@@ -112,14 +120,14 @@ def paced_fault_run(bus_yaml: str | Path, max_duration_s: float, start_s: float,
                     t_active = now
                     report["active_s"] = time.time()
             since = None if t_active is None else now - t_active
-            if since is not None and since >= end_s + TAIL_S:
+            if since is not None and since >= end_s + tail_s:
                 break
             in_fault = since is not None and start_s <= since < end_s
             if in_fault and report["window_start_s"] is None:
                 report["window_start_s"] = time.time()
             if not in_fault and report["window_start_s"] is not None and report["window_end_s"] is None:
                 report["window_end_s"] = time.time()
-            frames, bad = period(in_fault)
+            frames, bad = period(in_fault, wall0_s + k * PERIOD_S)
             for msg in frames:
                 bus.send(msg)
             if bad:
@@ -128,6 +136,12 @@ def paced_fault_run(bus_yaml: str | Path, max_duration_s: float, start_s: float,
                 if report["first_faulty_s"] is None:
                     report["first_faulty_s"] = sent_s
             k += 1
+            # a slot already past is skipped, not sent late: a sensor node whose task ran late sends
+            # its current sample, never a burst of old ones (which the ECU's rate check would reject)
+            missed = int((time.monotonic() - t0) / PERIOD_S) - k
+            if missed > 0:
+                k += missed
+                report["skipped_slots"] += missed
             delay = t0 + k * PERIOD_S - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
@@ -234,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     cmd_id = codec.frame(CMD).frame_id
     active = {v: k for k, v in codec.choices(CMD, "Mode").items()}["ACTIVE"]
     report = paced_fault_run(bus_yaml, max_duration_s, start_s, end_s,
-                             lambda msg: is_active_command(msg, codec, cmd_id, ["Mode"], active), injector.period)
+                             lambda msg: is_active_command(msg, codec, cmd_id, ["Mode"], active),
+                             lambda in_fault, _due_s: injector.period(in_fault))   # classic CAN: no SecOC
     if report_path is not None:
         write_text(report_path, json.dumps(report) + "\n")
     return 0

@@ -11,13 +11,15 @@ values and, inside a time window, break one corner's frame:
   own freshness and its alive counter (8 bits: the same 256 frames later) are all valid, so only
   SecOC's freshness can tell (``dbc.secoc``).
 
-Frames are authenticated at the send with the network's key (config/network_full.yaml ``secoc``),
-their freshness counted on ``time.time()``, the clock the bus stamps frames with. The window is
-timed from the first command frame in which every corner is ACTIVE, so a daemon slow to start on a
-loaded machine still meets the fault in ACTIVE. It runs with the simulator's RT setup
-(config/sim.yaml: SCHED_FIFO 70 on CPU 0; a warning where not permitted) and sends payloads encoded
-once per alive-counter value (authenticated at the send), so a loaded machine does not starve the
-1 kHz grid.
+Frames are sent on the simulator's sensor grid (``savgs.bench.fault_injector.paced_fault_run``) and
+authenticated with the network's key (config/network_full.yaml ``secoc``), their freshness counted on
+the period's slot on ``time.time()``, the clock the bus stamps frames with (as a sensor node stamps
+its sample). Counted at the send instead, each frame of a catch-up burst would take the next value
+after the last, and the lead would stay until every frame fell outside the acceptance window. The
+fault window is timed from the first command frame in which every corner is ACTIVE, so a daemon slow
+to start on a loaded machine still meets the fault in ACTIVE. It runs with the simulator's RT setup
+(config/sim.yaml: SCHED_FIFO 70 on CPU 0; a warning where not permitted) and encodes payloads once
+per alive-counter value, so a loaded machine does not starve the 1 kHz grid.
 
 Run as a process (the HIL plan's simulator command): ``python -m savgs.bench.full_fault_injector
 BUS_YAML MAX_DURATION_S FAULT CORNER START_S END_S [REPORT_JSON]`` (START_S/END_S after ACTIVE; the
@@ -32,7 +34,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-import time
 from collections import deque
 from pathlib import Path
 
@@ -51,6 +52,9 @@ EXO_OFFSET_DEG = 90.0          # the SLs sit at the exogenous command
 CRC_BIT_BYTE = 3               # a signal byte (profile 5: CRC in bytes 0-1, counter in byte 2)
 REPLAY_BACK_FRAMES = 256       # the 8-bit alive counter repeats after 256 frames
 FAULTS = ("silent", "crc", "mac", "replay")
+# valid traffic after the window: four corners back to ACTIVE need 100 clean cycles each, which a
+# loaded 2-core VM (the daemon skipping cycles, its inputs timing out now and then) took over 1 s for
+TAIL_S = 3.0
 
 
 def main() -> int:
@@ -86,14 +90,14 @@ def main() -> int:
     mode_signals = [c.command["mode"].signal for c in network.corners]
     active = {v: k for k, v in codec.choices(cmd_frame, mode_signals[0]).items()}["ACTIVE"]
 
-    def period(in_fault: bool) -> tuple[list[can.Message], int]:
+    def period(in_fault: bool, due_s: float) -> tuple[list[can.Message], int]:
         out, bad = [], 0
         for name in values:
             spec = codec.frame(name)
             data = payloads[name][counters[name]]
             counters[name] = next_counter(counters[name], spec.e2e.counter_modulo)
             if auth is not None:
-                data = auth.protect(spec.frame_id, data, time.time())
+                data = auth.protect(spec.frame_id, data, due_s)
             sent[name].append(data)
             if name == broken and in_fault:
                 bad += 1
@@ -116,7 +120,8 @@ def main() -> int:
         return out, bad
 
     report = paced_fault_run(bus_yaml, max_duration_s, start_s, end_s,
-                             lambda msg: is_active_command(msg, codec, cmd_id, mode_signals, active), period)
+                             lambda msg: is_active_command(msg, codec, cmd_id, mode_signals, active), period,
+                             TAIL_S)
     if report_path is not None:
         write_text(report_path, json.dumps({**report, "faulty_frames": faulty_frames}) + "\n")
     return 0
