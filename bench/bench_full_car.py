@@ -4,11 +4,13 @@ the quarter car's MIL on the same road measured in the same run (the baseline).
 Real-time factor = simulated seconds / (passive loop wall + SAVGS loop wall), as
 ``bench/bench_mil.py`` defines it for the quarter car; setup (road generation, JIT, synthesis)
 is excluded from both. Also printed: the plant alone (passive run) per simulated second, and
-the part of the SAVGS loop spent outside the compiled plant (four firmware steps, sixteen
-sensor samples per cycle, in Python). The SAVGS run is made with the Python and with the C
-firmware step (one compiled twin per corner, ``firmware_model.c_law``) in the same run; the
-headline ``full_car_c_firmware`` is the C one (the last of ``FIRMWARES``), and the two builds'
-largest command difference is printed as a check.
+the part of the SAVGS loop spent outside the plant's passive cost (four firmware steps, sixteen
+sensor samples per cycle, and the drives' dynamics). The SAVGS run is made three times in the
+same run (``BUILDS``): the Python step and the C step (``firmware_model.c_law``), each called from
+the Python cycle loop, and the C step in the compiled cycle loop (``savgs.compiled_mil``, what
+``firmware: c`` runs by default); the headline ``full_car_c_firmware`` is the last. Checks printed:
+the largest command difference C vs Python, and whether the compiled loop's commands equal the
+Python loop's with the same C step bit for bit.
 
     PYTHONPATH=$PWD .venv/bin/python bench/bench_full_car.py [--duration 60]
 """
@@ -24,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from dbc.contract import control_rate_hz, load_contract
-from firmware_model.c_law import FIRMWARES
 from firmware_model.full_car import load_full_car
 from firmware_model.step import FirmwareController, load_firmware_params
 from firmware_model.vehicle import corner_design, load_vehicle
@@ -39,6 +40,8 @@ from sim_bridge.sensors import load_sensors, make_sensors
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 DT_S = fcm.PLANT_STEP_S
 SCENARIO = "road_c"
+# (name, firmware build, compiled cycle loop); the last one is the headline.
+BUILDS = (("python", "python", False), ("c", "c", False), ("c_compiled_loop", "c", True))
 
 
 def _pin_one_core() -> int | None:
@@ -72,18 +75,22 @@ def main() -> None:
     inputs = full_car_inputs(car, str(CONFIG / "scenarios.yaml"), SCENARIO, DT_S, args.duration)
     passive = fcm.run_passive(car, actuator, inputs)
     builds: dict[str, Any] = {}
-    for firmware in FIRMWARES:   # same run, same road, same sensor seeds: the Python step, then the C one
+    # Same run, same road, same sensor seeds: the Python step, the C step called from the Python
+    # cycle loop, the C step in the compiled cycle loop (savgs.compiled_mil; the headline).
+    for name, firmware, compiled in BUILDS:
         controllers = fcm.corner_controllers(car, str(CONFIG / "firmware.yaml"), {}, firmware)
         run = fcm.run_savgs(car, actuator, inputs, controllers, fcm.corner_sensors(car, str(CONFIG / "sensors.yaml"),
-                                                                                   None))
-        builds[firmware] = {"savgs_wall_s": run.wall_s,
-                            "realtime_factor": args.duration / (passive.wall_s + run.wall_s),
-                            "savgs_outside_plant_share": max(0.0, run.wall_s - passive.wall_s) / run.wall_s,
-                            "commands": run.commands_rad_s}
+                                                                                   None), compiled=compiled)
+        builds[name] = {"savgs_wall_s": run.wall_s,
+                        "realtime_factor": args.duration / (passive.wall_s + run.wall_s),
+                        "savgs_outside_plant_share": max(0.0, run.wall_s - passive.wall_s) / run.wall_s,
+                        "commands": run.commands_rad_s}
     active = run
     wall = passive.wall_s + active.wall_s
     rt = args.duration / wall
-    agree = float(np.max(np.abs(builds["c"].pop("commands") - builds["python"].pop("commands"))))
+    commands = {name: builds[name].pop("commands") for name, _, _ in BUILDS}
+    agree = float(np.max(np.abs(commands["c"] - commands["python"])))
+    compiled_equal = bool(np.array_equal(commands["c"], commands["c_compiled_loop"]))
     print(json.dumps({
         "bench": f"MIL {SCENARIO} passive + SAVGS, full car vs quarter car", "simulated_s": args.duration,
         "cpu": cpu,
@@ -98,7 +105,10 @@ def main() -> None:
         "cost_ratio_full_to_quarter": wall / q_wall,
         "firmware": {**builds, "realtime_factor_ratio_c_to_python":
                      builds["c"]["realtime_factor"] / builds["python"]["realtime_factor"],
-                     "max_command_difference_rad_s": agree},
+                     "realtime_factor_ratio_compiled_loop_to_python":
+                     builds["c_compiled_loop"]["realtime_factor"] / builds["python"]["realtime_factor"],
+                     "max_command_difference_rad_s": agree,
+                     "compiled_loop_commands_equal_to_c": compiled_equal},
         "target_realtime_factor": 20.0, "target_met": rt >= 20.0, "machine_load_1min": os.getloadavg()[0],
     }, indent=2))
 

@@ -25,6 +25,7 @@ command that rebuilds it (and saying so when the machine has no C compiler).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import importlib.machinery
 import importlib.util
@@ -164,6 +165,18 @@ def load_extension(dtype: str, ext_dir: str | Path = DEFAULT_EXTENSION_DIR) -> M
     return module
 
 
+@dataclasses.dataclass(frozen=True)
+class NativeStep:
+    """The C ABI of one compiled controller, for a caller that is itself compiled
+    (``savgs.compiled_mil``): function and state addresses, valid while the controller lives."""
+
+    step_address: int       # double savgs_fw_step(state *, 5 x double, savgs_fw_output *)
+    reset_address: int      # void savgs_fw_reset(state *, double)
+    state_address: int      # this controller's savgs_fw_state
+    output_size_bytes: int  # sizeof(savgs_fw_output)
+    clamped_offset_bytes: int  # offsetof(savgs_fw_output, clamped), an int
+
+
 class CFirmwareController:
     """The compiled step with ``FirmwareController``'s interface (module docstring)."""
 
@@ -228,6 +241,17 @@ class CFirmwareController:
         d = self._detail
         self._step(self._state, inputs[0], inputs[1], inputs[2], inputs[3], exo_angle_rad, d)
         return StepOutput(d.sl_speed_cmd_rad_s, d.zlin_speed_cmd_m_s, d.alpha_m_per_rad, bool(d.clamped))
+
+    def native(self) -> NativeStep:
+        """This controller's step as C addresses (``NativeStep``)."""
+        ffi, lib = self._ffi, self._lib
+
+        def address(cdata: Any) -> int:
+            return int(ffi.cast("uintptr_t", cdata))
+
+        return NativeStep(address(ffi.addressof(lib, "savgs_fw_step")), address(ffi.addressof(lib, "savgs_fw_reset")),
+                          address(self._state), ffi.sizeof("savgs_fw_output"),
+                          ffi.offsetof("savgs_fw_output", "clamped"))
 
     def __deepcopy__(self, memo: dict[int, Any]) -> CFirmwareController:
         """A copy with its own state; the read-only model and tables are shared (replay snapshots)."""

@@ -36,7 +36,7 @@ from dbc.contract import control_rate_hz, load_contract
 from firmware_model.c_law import as_firmware
 from firmware_model.full_car import AXLES, DEFAULT_FULL_CAR_PATH, FullCarDesign, axle_artifact, load_full_car
 from firmware_model.step import DEFAULT_FIRMWARE_PATH, ControlInputs, FirmwareController, load_firmware_params
-from savgs import mil
+from savgs import compiled_mil, mil
 from sim_bridge import full_car_plant as fc
 from sim_bridge import plant
 from sim_bridge.actuator import DEFAULT_ACTUATOR_PATH, ActuatorParams, load_actuator
@@ -219,11 +219,14 @@ def corner_measurement(sensors: Mapping[str, Sensor], out_row: Sequence[float], 
 
 
 def run_savgs(car: FullCarDesign, actuator: ActuatorParams, inputs: FullCarInputs,
-              controllers: Sequence[FirmwareController], sensors: Sequence[Mapping[str, Sensor]]) -> FullCarRun:
+              controllers: Sequence[FirmwareController], sensors: Sequence[Mapping[str, Sensor]],
+              compiled: bool | None = None) -> FullCarRun:
     """Each corner's firmware step at its rate against the full car, on its own sensors (§4.1, §4.3).
 
     The commands computed from the samples at t_k drive the four actuators from t_k on (no compute
-    or bus delay, as in the quarter-car MIL)."""
+    or bus delay, as in the quarter-car MIL). ``compiled``: run the cycle as one numba loop
+    (``savgs.compiled_mil``, the same plant, sensor chains and C step, bit for bit); default when
+    every corner runs the C step, refused (``ValueError``) otherwise."""
     setup = fc.full_car_setup(car, actuator, inputs.limits, locked=False)
     exo_rad = math.radians(inputs.theta_e_offset_deg)
     x = fc.equilibrium_state(setup, np.array([c.design.theta_sl_from_offset(inputs.theta_e_offset_deg)
@@ -236,36 +239,64 @@ def run_savgs(car: FullCarDesign, actuator: ActuatorParams, inputs: FullCarInput
     sub = round(1.0 / (rate_hz * inputs.dt_s))
     if abs(sub * rate_hz * inputs.dt_s - 1.0) > 1e-9:
         raise ValueError(f"controller rate {rate_hz} Hz is not a whole number of {inputs.dt_s} s plant steps")
-    out_c = np.zeros((n, fc.N_CORNERS, plant.OUT_SIZE))
-    out_b = np.zeros((n, fc.BODY_OUT_SIZE))
-    now_c = np.zeros((fc.N_CORNERS, plant.OUT_SIZE))
-    now_b = np.zeros(fc.BODY_OUT_SIZE)
-    h, hd = inputs.height_m, inputs.height_rate_m_s
-    n_cycles = -(-n // sub)
-    commands = np.zeros((n_cycles, fc.N_CORNERS))
-    cmd = np.zeros(fc.N_CORNERS)
-    clamped = [0] * fc.N_CORNERS
-    theta_min0 = [c.design.theta_sl_min0_rad for c in car.corners]
-    bv, jac, pv, lk, dv = setup.bv, setup.jac, setup.pv, setup.lk, setup.dv
-    fc.outputs_now(x, h[0], hd[0], bv, jac, pv, lk, dv, now_c, now_b)
-    _warm_up(setup, x, inputs, out_c, out_b)
-    corners = range(fc.N_CORNERS)
-    t0 = time.perf_counter()
-    for j in range(n_cycles):
-        k = j * sub
-        fc.outputs_now(x, h[2 * k], hd[2 * k], bv, jac, pv, lk, dv, now_c, now_b)
-        rows = now_c.tolist()
-        for i in corners:
-            meas = corner_measurement(sensors[i], rows[i], theta_min0[i])
-            if j == 0:
-                controllers[i].reset(meas, exo_rad)
-            step = controllers[i].step_detail(meas, exo_rad)
-            cmd[i] = step.sl_speed_cmd_rad_s
-            clamped[i] += step.clamped
-        commands[j] = cmd
-        fc.rk4_run(x, k, min(sub, n - k), inputs.dt_s, h, hd, cmd, bv, jac, pv, lk, dv, out_c, out_b)
-    wall = time.perf_counter() - t0
-    return FullCarRun(setup, out_c, out_b, x_start, x, inputs.dt_s, wall, commands, tuple(clamped))
+    natives = compiled_mil.loop_steps(controllers, compiled)
+    loop = _CycleLoop(setup, x, inputs, n, sub, exo_rad, [c.design.theta_sl_min0_rad for c in car.corners])
+    fc.outputs_now(x, inputs.height_m[0], inputs.height_rate_m_s[0], *loop.arrays, loop.now_c, loop.now_b)
+    _warm_up(setup, x, inputs, loop.out_c, loop.out_b)
+    if natives is not None:
+        wall, clamped = loop.run_compiled(natives, sensors)
+    else:
+        wall, clamped = loop.run_python(controllers, sensors)
+    return FullCarRun(setup, loop.out_c, loop.out_b, x_start, x, inputs.dt_s, wall, loop.commands, tuple(clamped))
+
+
+class _CycleLoop:
+    """The state of one SAVGS run and its two cycle loops (interpreted, compiled)."""
+
+    def __init__(self, setup: fc.FullCarSetup, x: np.ndarray, inputs: FullCarInputs, n: int, sub: int,
+                 exo_rad: float, theta_min0_rad: Sequence[float]) -> None:
+        self.x, self.inputs, self.n, self.sub, self.exo_rad = x, inputs, n, sub, exo_rad
+        self.theta_min0 = list(theta_min0_rad)
+        self.setup = setup
+        self.arrays = (setup.bv, setup.jac, setup.pv, setup.lk, setup.dv)
+        self.out_c = np.zeros((n, fc.N_CORNERS, plant.OUT_SIZE))
+        self.out_b = np.zeros((n, fc.BODY_OUT_SIZE))
+        self.now_c = np.zeros((fc.N_CORNERS, plant.OUT_SIZE))
+        self.now_b = np.zeros(fc.BODY_OUT_SIZE)
+        self.commands = np.zeros((-(-n // sub), fc.N_CORNERS))
+
+    def run_python(self, controllers: Sequence[FirmwareController], sensors: Sequence[Mapping[str, Sensor]]
+                   ) -> tuple[float, list[int]]:
+        x, n, sub, exo_rad, theta_min0 = self.x, self.n, self.sub, self.exo_rad, self.theta_min0
+        h, hd, dt_s = self.inputs.height_m, self.inputs.height_rate_m_s, self.inputs.dt_s
+        bv, jac, pv, lk, dv = self.arrays
+        now_c, now_b, out_c, out_b, commands = self.now_c, self.now_b, self.out_c, self.out_b, self.commands
+        cmd = np.zeros(fc.N_CORNERS)
+        clamped = [0] * fc.N_CORNERS
+        corners = range(fc.N_CORNERS)
+        t0 = time.perf_counter()
+        for j in range(commands.shape[0]):
+            k = j * sub
+            fc.outputs_now(x, h[2 * k], hd[2 * k], bv, jac, pv, lk, dv, now_c, now_b)
+            rows = now_c.tolist()
+            for i in corners:
+                meas = corner_measurement(sensors[i], rows[i], theta_min0[i])
+                if j == 0:
+                    controllers[i].reset(meas, exo_rad)
+                step = controllers[i].step_detail(meas, exo_rad)
+                cmd[i] = step.sl_speed_cmd_rad_s
+                clamped[i] += step.clamped
+            commands[j] = cmd
+            fc.rk4_run(x, k, min(sub, n - k), dt_s, h, hd, cmd, bv, jac, pv, lk, dv, out_c, out_b)
+        return time.perf_counter() - t0, clamped
+
+    def run_compiled(self, natives: Sequence[compiled_mil.NativeStep], sensors: Sequence[Mapping[str, Sensor]]
+                     ) -> tuple[float, list[int]]:
+        vehicle = compiled_mil.full_car_plant(self.setup, self.inputs.dt_s, self.inputs.height_m,
+                                              self.inputs.height_rate_m_s, self.out_c, self.out_b, self.now_c,
+                                              self.now_b)
+        return compiled_mil.run_loop(natives, sensors, vehicle, self.x, self.n, self.sub, self.exo_rad,
+                                     self.theta_min0, self.commands)
 
 
 def corner_sensors(car: FullCarDesign, sensors_path: str, seed: int | None) -> list[dict[str, Sensor]]:

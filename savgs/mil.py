@@ -16,6 +16,7 @@ import numpy as np
 
 from firmware_model.step import ControlInputs, FirmwareController
 from firmware_model.vehicle import CornerDesign
+from savgs import compiled_mil
 from sim_bridge import groundtruth, plant
 from sim_bridge.actuator import ActuatorParams
 from sim_bridge.scenarios import ScenarioInputs
@@ -76,11 +77,14 @@ class ClosedLoopRun(PlantRun):
 
 
 def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioInputs,
-              controller: FirmwareController, sensors: dict[str, Sensor]) -> ClosedLoopRun:
+              controller: FirmwareController, sensors: dict[str, Sensor], compiled: bool | None = None
+              ) -> ClosedLoopRun:
     """Firmware step at its rate against the nonlinear plant, with the sensor models (§4.1).
 
     The command computed from the samples at t_k drives the actuator from t_k on (no
-    compute or bus delay: that is what SIL and HIL add)."""
+    compute or bus delay: that is what SIL and HIL add). ``compiled``: the cycle as one numba
+    loop (``savgs.compiled_mil``: the same plant, sensor chains and C step, bit for bit); default
+    with the C step, refused (``ValueError``) with the Python one."""
     setup = plant.plant_setup(corner, actuator, inputs.limits, locked=False)
     exo_rad = math.radians(inputs.theta_e_offset_deg)
     x = plant.equilibrium_state(setup, corner.theta_sl_from_offset(inputs.theta_e_offset_deg))
@@ -102,6 +106,12 @@ def run_savgs(corner: CornerDesign, actuator: ActuatorParams, inputs: ScenarioIn
     clamped = 0
     plant.outputs_now(x, h[0], hd[0], f[0], setup.pv, setup.lk, setup.dv, now)  # JIT warm-up
     plant.rk4_run(x.copy(), 0, 1, inputs.dt_s, h, hd, f, 0.0, setup.pv, setup.lk, setup.dv, out)
+    natives = compiled_mil.loop_steps([controller], compiled)
+    if natives is not None:
+        cycles = commands.reshape(n_cycles, 1)
+        wall, (clamped,) = compiled_mil.run_loop(natives, [sensors], compiled_mil.quarter_car_plant(
+            setup, inputs.dt_s, h, hd, f, out), x, n, sub, exo_rad, [theta_min0], cycles)
+        return ClosedLoopRun(setup, out, x_start, x, inputs.dt_s, wall, inputs.limits, commands, clamped)
     t0 = time.perf_counter()
     for j in range(n_cycles):
         k = j * sub

@@ -63,7 +63,8 @@ def corner_offset(i: int) -> int:
 
 
 @numba.njit(cache=False)
-def _rhs(x, height_m, height_rate_m_s, omega_cmd, bv, jac, pv, lk, dv, dx, out_c, out_b, scratch):
+def _rhs(x, height_m, height_rate_m_s, omega_cmd, bv, jac, pv, lk, dv, dx, out_c, out_b, scratch, outputs):
+    # outputs: fill out_c / out_b (only the step's first stage needs them; RK4's inner stages skip it)
     g = bv[BV_G]
     qz, qt, qp = x[B_Z], x[B_TH], x[B_PHI]
     vz, vt, vp = x[B_VZ], x[B_WTH], x[B_WPHI]
@@ -130,8 +131,9 @@ def _rhs(x, height_m, height_rate_m_s, omega_cmd, bv, jac, pv, lk, dv, dx, out_c
         dx[o + C_D_GEAR] = d[act.DV_VISCOUS] * w_sl * w_sl
         p_bat = act.battery_power_w(d, torque, w_sl) if not locked else 0.0
         dx[o + C_E_BATTERY] = p_bat
-        plant.corner_outputs(out_c[i], 0.0, 0.0, w, w1z, w2z, wz, th_sl, w_sl, f_tyre, torque, p_bat, f_damper,
-                             v_comp, limited, f_sd, x[o + C_TH_REF], defl, p, lk[i])
+        if outputs:
+            plant.corner_outputs(out_c[i], 0.0, 0.0, w, w1z, w2z, wz, th_sl, w_sl, f_tyre, torque, p_bat, f_damper,
+                                 v_comp, limited, f_sd, x[o + C_TH_REF], defl, p, lk[i])
     # Symmetric 3x3 solve by the adjugate.
     c00 = a11 * a22 - a12 * a12
     c01 = a02 * a12 - a01 * a22
@@ -155,9 +157,12 @@ def _rhs(x, height_m, height_rate_m_s, omega_cmd, bv, jac, pv, lk, dv, dx, out_c
         acc_f = jac[i, 0] * acc_z + jac[i, 1] * acc_t + jac[i, 2] * acc_p
         acc_th = (s[S_Q2] - s[S_MU] * s[S_W1Z] * acc_f) / s[S_D]
         dx[o + C_W_LW] = acc_th
-        oc = out_c[i]
-        oc[plant.OUT_ZS_ACC] = acc_f
-        oc[plant.OUT_ZU_ACC] = acc_f + s[S_W1Z] * acc_th + s[S_W2Z] * s[S_W] * s[S_W]
+        if outputs:
+            oc = out_c[i]
+            oc[plant.OUT_ZS_ACC] = acc_f
+            oc[plant.OUT_ZU_ACC] = acc_f + s[S_W1Z] * acc_th + s[S_W2Z] * s[S_W] * s[S_W]
+    if not outputs:
+        return
     out_b[BO_Z] = qz
     out_b[BO_TH] = qt
     out_b[BO_PHI] = qp
@@ -185,16 +190,19 @@ def rk4_run(x, k0, n_steps, dt_s, height_m, height_rate_m_s, omega_cmd, bv, jac,
     for i in range(n_steps):
         j = 2 * (k0 + i)
         _rhs(x, height_m[j], height_rate_m_s[j], omega_cmd, bv, jac, pv, lk, dv, k1, out_c[k0 + i], out_b[k0 + i],
-             scratch)
+             scratch, True)
         for m in range(n):
             tmp[m] = x[m] + 0.5 * dt_s * k1[m]
-        _rhs(tmp, height_m[j + 1], height_rate_m_s[j + 1], omega_cmd, bv, jac, pv, lk, dv, k2, sc_c, sc_b, scratch)
+        _rhs(tmp, height_m[j + 1], height_rate_m_s[j + 1], omega_cmd, bv, jac, pv, lk, dv, k2, sc_c, sc_b, scratch,
+             False)
         for m in range(n):
             tmp[m] = x[m] + 0.5 * dt_s * k2[m]
-        _rhs(tmp, height_m[j + 1], height_rate_m_s[j + 1], omega_cmd, bv, jac, pv, lk, dv, k3, sc_c, sc_b, scratch)
+        _rhs(tmp, height_m[j + 1], height_rate_m_s[j + 1], omega_cmd, bv, jac, pv, lk, dv, k3, sc_c, sc_b, scratch,
+             False)
         for m in range(n):
             tmp[m] = x[m] + dt_s * k3[m]
-        _rhs(tmp, height_m[j + 2], height_rate_m_s[j + 2], omega_cmd, bv, jac, pv, lk, dv, k4, sc_c, sc_b, scratch)
+        _rhs(tmp, height_m[j + 2], height_rate_m_s[j + 2], omega_cmd, bv, jac, pv, lk, dv, k4, sc_c, sc_b, scratch,
+             False)
         for m in range(n):
             x[m] += dt_s / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
 
@@ -204,7 +212,7 @@ def outputs_now(x, height_m, height_rate_m_s, bv, jac, pv, lk, dv, out_c, out_b)
     """The per-step outputs at state ``x`` (what the corner sensors see at this instant)."""
     dx = np.empty(x.shape[0])
     scratch = np.empty((N_CORNERS, SCRATCH_SIZE))
-    _rhs(x, height_m, height_rate_m_s, np.zeros(N_CORNERS), bv, jac, pv, lk, dv, dx, out_c, out_b, scratch)
+    _rhs(x, height_m, height_rate_m_s, np.zeros(N_CORNERS), bv, jac, pv, lk, dv, dx, out_c, out_b, scratch, True)
 
 
 @numba.njit(cache=False)

@@ -28,7 +28,8 @@ Chain per sample ``k`` (period ``T = 1 / sample_rate_hz``):
 
 Accelerations are gravity-compensated: a node removes the 1 g offset it calibrated at
 standstill, so callers pass kinematic acceleration. Sign conventions are the caller's (the
-DBC's); the model is sign-agnostic. ``Sensor.sample`` is plain-float Python (≈1 µs).
+DBC's); the model is sign-agnostic. ``Sensor.sample`` is plain-float Python (≈1 µs); steps 2-4
+are ``chain_step``, which the compiled MIL loop runs as it is.
 """
 
 from __future__ import annotations
@@ -144,6 +145,26 @@ def filtered_noise_sigma(params: SensorParams) -> float:
     return params.noise_sigma * math.sqrt((1.0 - a) / (1.0 + a))
 
 
+def chain_step(y_prev: float, primed: bool, noisy: float, a: float, b: float, lo: float, hi: float, span: float,
+               scale: float, digits: int, wrap: bool) -> tuple[float, float]:
+    """Steps 2-4 of the chain for one noisy sample ``noisy`` (step 1's ``x``): (the value on the
+    wire grid, the new low-pass state). Plain-float Python; ``savgs.compiled_mil`` compiles this
+    same function with numba."""
+    y = a * y_prev + b * noisy if primed else noisy
+    if wrap:
+        w = lo + (y - lo) % span
+        code = round(w / scale)
+        if code * scale >= hi:  # the top rounding bin is the bottom of the next turn
+            code = round((code * scale - span) / scale)
+        return round(code * scale, digits), y
+    clipped = y
+    if y > hi:
+        clipped = hi
+    elif y < lo:
+        clipped = lo
+    return round(round(clipped / scale) * scale, digits), y
+
+
 class Sensor:
     """A sensor node's signal chain with state; ``sample`` once per node sample instant."""
 
@@ -185,24 +206,31 @@ class Sensor:
             self.reserve(self.params.noise_block)
             i = 0
         self._i = i + 1
-        y = true_value + self._noise[i]
-        if self._primed:
-            y = self._a * self._y + self._b * y
-        else:
-            self._primed = True
-        self._y = y
-        scale = self._scale
-        if self._wrap:
-            y = self._lo + (y - self._lo) % self._span
-            code = round(y / scale)
-            if code * scale >= self._hi:  # the top rounding bin is the bottom of the next turn
-                code = round((code * scale - self._span) / scale)
-            return round(code * scale, self._digits)
-        if y > self._hi:
-            y = self._hi
-        elif y < self._lo:
-            y = self._lo
-        return round(round(y / scale) * scale, self._digits)
+        value, self._y = chain_step(self._y, self._primed, true_value + self._noise[i], self._a, self._b, self._lo,
+                                    self._hi, self._span, self._scale, self._digits, self._wrap)
+        self._primed = True
+        return value
+
+    def chain_constants(self) -> tuple[float, float, float, float, float, float, int, bool]:
+        """``chain_step``'s constants of this node: (a, b, range_min, range_max, span, wire_scale,
+        decimals, wrap), for a compiled loop that runs the same chain (``savgs.compiled_mil``)."""
+        return self._a, self._b, self._lo, self._hi, self._span, self._scale, self._digits, self._wrap
+
+    def take_noise(self, n_samples: int) -> np.ndarray:
+        """The noise terms σ e[k] of the next ``n_samples`` samples, consumed from the stream as
+        ``sample`` would consume them (for a compiled loop; give the filter back with ``resume``)."""
+        self.reserve(n_samples)
+        taken = np.array(self._noise[:n_samples])
+        self._i = n_samples
+        return taken
+
+    def filter_state(self) -> tuple[float, bool]:
+        """(low-pass state, primed): the chain's memory between samples."""
+        return self._y, self._primed
+
+    def resume(self, y: float, primed: bool) -> None:
+        """Continue from the filter state a compiled loop ended with (after ``take_noise``)."""
+        self._y, self._primed = float(y), bool(primed)
 
     def sample_array(self, true_values: np.ndarray) -> np.ndarray:
         """``sample`` over consecutive node instants (convenience for offline runs and tests)."""
