@@ -239,6 +239,7 @@ class Scheduler:
         the time it last returned has come, first after the first cycle; it returns the next."""
         period, clock, timing, wait = self.period_ns, self._clock_ns, self._timing, self._waiter.wait_until
         deadline = clock() + period if first_deadline_ns is None else first_deadline_ns
+        timing.start(deadline, period)
         beat_due = NO_HEARTBEAT_NS if heartbeat is None else 0
         cycles = 0
         while not stop.requested and (end_ns is None or deadline <= end_ns):

@@ -228,6 +228,13 @@ class CycleTiming:
         self._trace_s2c = array(TRACE_TYPECODE, [TRACE_NONE]) * self._trace_n
         self.corner_s2c: tuple[tuple[str, tuple[int, ...], Histogram], ...] = ()
         self._corner_last_s: list[float] = []
+        self._first_deadline_ns = 0
+        self._period_ns = 0
+
+    def start(self, first_deadline_ns: int, period_ns: int) -> None:
+        """The scheduler's grid (monotonic ns): the trace's deadline index k is at
+        ``first_deadline_ns + k * period_ns`` (to line the trace up with other processes' clocks)."""
+        self._first_deadline_ns, self._period_ns = first_deadline_ns, period_ns
 
     def track_corners(self, corner_inputs: Mapping[str, Sequence[int]]) -> None:
         """Also count sensor-to-command per corner: from the newest frame of the corner's inputs
@@ -333,12 +340,14 @@ class CycleTiming:
                if self.corner_s2c else {}),
         }
 
-    def trace(self) -> dict[str, list[int]]:
+    def trace(self) -> dict[str, Any]:
         """The per-cycle trace so far (empty lists when ``trace_cycles`` is 0): ``deadline_index``
         (deadlines since the first, skipped ones counted), ``wake_late_ns``,
-        ``sensor_to_command_ns`` (``TRACE_NONE`` where the controller did not run)."""
+        ``sensor_to_command_ns`` (``TRACE_NONE`` where the controller did not run), and the grid
+        (``first_deadline_ns``, ``period_ns``: CLOCK_MONOTONIC, see ``start``)."""
         n = min(self.cycles, self._trace_n)
-        return {"deadline_index": self._trace_deadline[:n].tolist(), "wake_late_ns": self._trace_wake[:n].tolist(),
+        return {"first_deadline_ns": self._first_deadline_ns, "period_ns": self._period_ns,
+                "deadline_index": self._trace_deadline[:n].tolist(), "wake_late_ns": self._trace_wake[:n].tolist(),
                 "sensor_to_command_ns": self._trace_s2c[:n].tolist()}
 
     def to_json(self) -> dict[str, Any]:

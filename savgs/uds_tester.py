@@ -9,13 +9,17 @@ Poller: ``python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT
 ECU state, timing and fault-counter DIDs in one request at ``HZ`` for at most ``DURATION_S`` or
 until SIGTERM (absolute deadlines, the first request after the ECU answered a TesterPresent) and
 writes the request/response counts and the response times (JSON, atomic); CPUS (e.g. ``0``) pins
-the tester.
+the tester. With ``WINDOW_S`` it polls for WINDOW_S, stays silent (connected, no requests) for
+WINDOW_S, and so on, and writes the polling windows' CLOCK_MONOTONIC bounds (``windows_ns``), so
+that the daemon's per-cycle trace of the same run can be split into both (``savgs bench timing
+--uds-windows``, savgs/bench/timing/interleave.py).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import sys
@@ -46,6 +50,7 @@ CAL_BYTES = 2
 REQUEST_TIMEOUT_S = 5.0
 P2_TIMEOUT_S = 1.0           # generous against the server's 50 ms: the VM stalls (DESIGN §6)
 CONNECT_TRIES = 50
+NS_PER_S = 1_000_000_000
 UDS_ERRORS = (udsoncan.exceptions.TimeoutException, udsoncan.exceptions.NegativeResponseException,
               udsoncan.exceptions.InvalidResponseException, udsoncan.exceptions.UnexpectedResponseException)
 
@@ -123,15 +128,16 @@ def load_tester_setup(daemon_yaml: str | Path) -> tuple[DiagnosticsConfig, int, 
 
 
 def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: float,
-         stop: threading.Event | None = None) -> dict[str, Any]:
-    """Poll the state, timing and fault DIDs at ``hz`` for ``duration_s`` or until ``stop`` is set
-    (module docstring); returns the counts."""
+         stop: threading.Event | None = None, window_s: float | None = None) -> dict[str, Any]:
+    """Poll the state, timing and fault DIDs at ``hz`` for ``duration_s`` or until ``stop`` is set,
+    all the time or (``window_s``) in alternate windows (module docstring); returns the counts."""
     stop = stop or threading.Event()
     diag, n_corners, inputs = load_tester_setup(daemon_yaml)
     d = diag.dids
     poll_dids = [d.ecu_state, d.timing_p99, d.fault_counters]
     times: list[float] = []
     errors = 0
+    windows: list[list[int]] = []     # polling windows, [start, end) CLOCK_MONOTONIC ns
     bus = open_bus(bus_config)
     try:
         with tester(bus, diag, n_corners, len(inputs), secret=read_secret(diag.security.key_path)) as client:
@@ -143,10 +149,20 @@ def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: 
                     break
                 except UDS_ERRORS:
                     continue
-            period = 1.0 / hz
-            start = time.monotonic()
+            period_ns = round(NS_PER_S / hz)
+            window_ns = None if window_s is None else round(window_s * NS_PER_S)
+            start = time.monotonic_ns()
+            end = start + round(duration_s * NS_PER_S)
+            polling_since = start
             k = 0
-            while time.monotonic() - start < duration_s and not stop.is_set():
+            while (now := time.monotonic_ns()) < end and not stop.is_set():
+                m = 0 if window_ns is None else (now - start) // window_ns
+                if m % 2:   # a silent window: connected, no requests
+                    windows.append([polling_since, start + m * window_ns])
+                    polling_since = start + (m + 1) * window_ns
+                    stop.wait((min(polling_since, end) - now) / NS_PER_S)
+                    k = -(-(polling_since - start) // period_ns)   # the next request on the grid
+                    continue
                 t0 = time.perf_counter()
                 try:
                     client.read_data_by_identifier(poll_dids)
@@ -154,29 +170,45 @@ def poll(daemon_yaml: str | Path, bus_config: BusConfig, hz: float, duration_s: 
                 except UDS_ERRORS:
                     errors += 1
                 k += 1
-                delay = start + k * period - time.monotonic()
+                delay = start + k * period_ns - time.monotonic_ns()
                 if delay > 0:
-                    stop.wait(delay)
+                    stop.wait(delay / NS_PER_S)
+            if window_ns is not None and polling_since < (closed := min(time.monotonic_ns(), end)):
+                windows.append([polling_since, closed])
     finally:
         bus.shutdown()
     times.sort()
     return {"poll_hz": hz, "requests": len(times) + errors, "responses": len(times), "errors": errors,
             "response_ms_p50": 1e3 * times[len(times) // 2] if times else None,
-            "response_ms_max": 1e3 * times[-1] if times else None}
+            "response_ms_max": 1e3 * times[-1] if times else None,
+            **({} if window_s is None else {"window_s": window_s, "windows_ns": windows})}
+
+
+USAGE = "usage: python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT_JSON [CPUS] [--window-s S]"
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    window_s = None
+    if "--window-s" in args:   # poll in alternate windows of this length (module docstring)
+        i = args.index("--window-s")
+        try:
+            window_s = float(args[i + 1])
+        except (IndexError, ValueError):
+            window_s = math.nan
+        del args[i:i + 2]
+        if not window_s > 0:
+            print(f"{USAGE}\n--window-s must be a number > 0", file=sys.stderr)
+            return 2
     if len(args) not in (6, 7) or args[0] != "poll":
-        print("usage: python -m savgs.uds_tester poll DAEMON_YAML BUS_YAML HZ DURATION_S OUT_JSON [CPUS]",
-              file=sys.stderr)
+        print(USAGE, file=sys.stderr)
         return 2
     _, daemon_yaml, bus_yaml, hz, duration, out = args[:6]
     if len(args) == 7:             # e.g. "0": away from the daemon's CPU, as a separate tester device would be
         os.sched_setaffinity(0, {int(c) for c in args[6].split(",")})
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())      # the HIL orchestrator ends us before the daemon
-    result = poll(daemon_yaml, load_bus_config(bus_yaml), float(hz), float(duration), stop)
+    result = poll(daemon_yaml, load_bus_config(bus_yaml), float(hz), float(duration), stop, window_s)
     write_text(out, json.dumps(result, indent=1) + "\n")
     return 0
 

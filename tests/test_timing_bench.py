@@ -31,10 +31,12 @@ from firmware_model.step import ControlInputs
 from savgs import cli
 from savgs.bench.timing import BenchError, BenchRequest, baseline, measurement, parse_cyclictest, preflight
 from savgs.bench.timing import report as bench_report
+from savgs.bench.timing.interleave import interleaved_figures, window_labels
 from tests.conftest import CONFIG, REPO
 
 US = 1000                 # ns per µs
 PERIOD_NS = 1_000_000
+NS_PER_S = 1_000_000_000
 T0_S = 1_700_000_000.0    # epoch-like wall time of the fake run
 QUANTILES = (0.5, 0.99, 0.999)
 DAEMON_YAML = CONFIG / "daemon.yaml"
@@ -129,6 +131,7 @@ def test_skip_and_count_under_random_stalls_keeps_the_grid_and_the_trace() -> No
     assert timing.skipped > 0 and timing.overruns > 0
     assert n + timing.skipped == deadlines[-1] // PERIOD_NS                                  # every deadline
     trace = timing.trace()
+    assert (trace["first_deadline_ns"], trace["period_ns"]) == (deadlines[0], PERIOD_NS)   # the grid, to line up
     assert trace["deadline_index"] == [int(d // PERIOD_NS) - 1 for d in deadlines]
     assert trace["wake_late_ns"] == [c - d for c, d in zip(calls, deadlines, strict=True)]
     assert set(trace["sensor_to_command_ns"]) == {TRACE_NONE}                                # none recorded
@@ -144,9 +147,11 @@ def test_trace_is_bounded_and_off_by_default() -> None:
             if k % 2:
                 t.record_sensor_to_cmd(100 * US)
             t.end_cycle()
-    assert off.trace() == {"deadline_index": [], "wake_late_ns": [], "sensor_to_command_ns": []}
+    assert off.trace() == {"first_deadline_ns": 0, "period_ns": 0, "deadline_index": [], "wake_late_ns": [],
+                           "sensor_to_command_ns": []}
     assert "trace" not in off.to_json()
-    assert on.trace() == {"deadline_index": [0, 1, 2], "wake_late_ns": [0, US, 2 * US],
+    assert on.trace() == {"first_deadline_ns": 0, "period_ns": 0, "deadline_index": [0, 1, 2],
+                          "wake_late_ns": [0, US, 2 * US],
                           "sensor_to_command_ns": [TRACE_NONE, 100 * US, TRACE_NONE]}
 
 
@@ -415,3 +420,82 @@ def test_uds_tester_pairs_alternate_and_give_median_ratios(tmp_path: Path, artif
                                         "sensor_to_command_us").percentile_us(P99)
     base_p99 = second["baseline_sensor_to_command_us_p99"]
     assert second["ratio_sensor_to_command_p99"] == pytest.approx(with_p99 / base_p99)
+
+
+# ----------------------------------------------------------------------------- UDS tester in windows
+
+
+def _windowed_trace(rng: np.random.Generator, effect: float, n_s: float = 40.0, window_s: float = 2.0,
+                    flow_from_s: float = 1.0) -> tuple[dict, list[list[int]]]:
+    """A 1 kHz trace whose lateness is ``effect`` times larger in the polling windows (from t = 0)."""
+    period = PERIOD_NS
+    n = round(n_s * NS_PER_S / period)
+    first = 10 * NS_PER_S
+    t_ns = first + np.arange(n) * period
+    windows = [[first + k * round(2 * window_s * NS_PER_S), first + k * round(2 * window_s * NS_PER_S)
+                + round(window_s * NS_PER_S)] for k in range(int(n_s / (2 * window_s)))]
+    polling = np.zeros(n, dtype=bool)
+    for start, end in windows:
+        polling |= (t_ns >= start) & (t_ns < end)
+    wake = rng.lognormal(np.log(20e3), 0.5, n) * np.where(polling, effect, 1.0)
+    s2c = rng.lognormal(np.log(200e3), 0.3, n) * np.where(polling, effect, 1.0)
+    s2c[: round(flow_from_s * NS_PER_S / period)] = TRACE_NONE        # the simulator not yet running
+    trace = {"first_deadline_ns": first, "period_ns": period, "deadline_index": list(range(n)),
+             "wake_late_ns": wake.astype(np.int64).tolist(), "sensor_to_command_ns": s2c.astype(np.int64).tolist()}
+    return trace, windows
+
+
+@pytest.mark.parametrize("effect", [1.0, 1.25])
+def test_interleaved_windows_find_the_tester_effect(effect: float) -> None:
+    trace, windows = _windowed_trace(np.random.default_rng(7), effect)
+    f = interleaved_figures(trace, windows, guard_s=0.05, bootstrap=300)
+    assert f["windows"] == 10 and f["pairs"] == 9
+    # 9 pairs of 2 s windows, 50 ms guards, the first second without sensors
+    assert f["silent_cycles"] == 9 * 1950 and f["polling_cycles"] == 9 * 1950 - 950
+    for key in ("wake_late", "sensor_to_command"):
+        low, high = f[f"ci95_{key}_p99"]
+        assert f[f"ratio_{key}_p99"] == pytest.approx(effect, rel=0.08)
+        assert low <= f[f"ratio_{key}_p99"] <= high
+        assert (low <= 1.0 <= high) == (effect == 1.0)     # a 25 % effect is resolved, none is not invented
+
+
+def test_window_labels_leave_out_guards_and_the_last_open_window() -> None:
+    ms = 1_000_000
+    deadlines = np.arange(0, 100 * ms, ms)
+    labels = window_labels(deadlines, [[0, 20 * ms], [40 * ms, 60 * ms]], guard_ns=5 * ms)
+    assert set(labels[0:5]) == {-1} and set(labels[5:20]) == {0}          # guard, then polling window 0
+    assert set(labels[20:25]) == {-1} and set(labels[25:40]) == {1}       # guard, then the silent gap after it
+    assert set(labels[45:60]) == {2} and set(labels[60:]) == {-1}         # the last window has no gap after it
+    with pytest.raises(ValueError, match="at least two polling windows"):
+        interleaved_figures({"first_deadline_ns": 0, "period_ns": ms, "deadline_index": [0],
+                             "wake_late_ns": [0], "sensor_to_command_ns": [0]}, [[0, 1]], 0.0)
+
+
+def test_uds_windows_request_is_checked() -> None:
+    for kwargs, match in (({"uds_window_s": 1.0}, "needs --uds-poll-hz"),
+                          ({"uds_window_s": 1.0, "uds_poll_hz": 10.0, "uds_pairs": 2}, "excludes --uds-pairs"),
+                          ({"uds_window_s": 0.1, "uds_poll_hz": 10.0}, "between 0.5 s"),
+                          ({"uds_window_s": 10.0, "uds_poll_hz": 10.0, "duration_s": 20.0}, "duration / 4")):
+        with pytest.raises(BenchError, match=match):
+            preflight(BenchRequest(**kwargs))
+
+
+@pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare for the isolated bus")
+def test_uds_tester_in_windows_against_its_silent_windows(tmp_path: Path, artifact_path: Path) -> None:
+    """The real tester polling in alternate 1 s windows of one real run: its windows line up with
+    the daemon's trace (same CLOCK_MONOTONIC), both kinds of window hold cycles while the sensors
+    flow, and the headline ratios are the polling p99 over the silent p99."""
+    req = BenchRequest(duration_s=8.0, out_dir=tmp_path, artifact=artifact_path, plots=False,
+                       uds_poll_hz=10.0, uds_window_s=1.0)
+    uds = measurement.run_bench(req, log=lambda line: None)["uds_poll"]
+    assert uds["mode"] == "windows" and uds["tester"]["responses"] > 10 * max(1, uds["tester"]["errors"])
+    iv = uds["interleaved"]
+    # the tester starts with the daemon, seconds before the simulator: only the windows of the 8 s
+    # with sensors count (some hundred cycles in each kind at least, also on a slow machine)
+    assert iv["pairs"] >= 2 and iv["polling_cycles"] > 100 and iv["silent_cycles"] > 100
+    tester = json.loads((tmp_path / "uds_tester_1000hz_uds_windows.json").read_text())
+    assert all(end - start <= 1.0e9 + 1 for start, end in tester["windows_ns"])
+    for key in ("wake_late", "sensor_to_command"):
+        assert uds[f"ratio_{key}_p99"] == pytest.approx(iv[key]["polling_p99_us"] / iv[key]["silent_p99_us"])
+        assert uds[f"baseline_{key}_us_p99"] == iv[key]["silent_p99_us"]
+        assert f"ratio_{key}_p99" in uds["separate_runs"]

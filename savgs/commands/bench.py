@@ -72,6 +72,11 @@ def add_parser(subparsers: Any) -> None:
     t.add_argument("--uds-pairs", type=int, default=1, metavar="N",
                    help="with --uds-poll-hz: N pairs of runs without and with the tester, in alternating order "
                         "(uds_poll.pairs and the median p99 ratios; default 1)")
+    t.add_argument("--uds-windows", type=float, default=None, metavar="S",
+                   help="with --uds-poll-hz, instead of pairs: one run with the tester polling for S seconds, "
+                        "silent for S, and so on; uds_poll compares the daemon's cycles in the polling windows "
+                        "with those in the silent windows of the same run (uds_poll.interleaved, with a "
+                        "bootstrap 95 %% interval)")
     t.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     t.add_argument("--json", action="store_true", help="one JSON object on stdout")
     t.set_defaults(func=run)
@@ -131,6 +136,11 @@ def print_table(r: dict[str, Any]) -> None:
               f"{uds['tester']['errors']} errors): wake late p99 {uds['wake_late_us']['p99']:.0f} us "
               f"(x{uds['ratio_wake_late_p99']:.3f}), sensor-to-command p99 {uds['sensor_to_command_us']['p99']:.0f} us "
               f"(x{uds['ratio_sensor_to_command_p99']:.3f})")
+        if "interleaved" in uds:
+            iv = uds["interleaved"]
+            print(f"  {iv['windows']} polling windows of {uds['window_s']:g} s against the silent ones between, "
+                  f"95 % intervals: wake late {iv['ci95_wake_late_p99']}, sensor-to-command "
+                  f"{iv['ci95_sensor_to_command_p99']}")
         if "pairs" in uds:
             print(f"  {len(uds['pairs'])} pairs, median p99 ratios: "
                   f"wake late x{uds['median_ratio_wake_late_p99']:.3f}, "
@@ -153,7 +163,8 @@ def run(args: argparse.Namespace) -> int:
                        sim_config=_config(args.sim_config, DEFAULT_SIM_CONFIG, "sim_full.yaml", full),
                        bus_config=_config(args.bus_config, DEFAULT_BUS_CONFIG, "bus_full.yaml", full),
                        plots=not args.no_plots, full_car=full,
-                       firmware=args.firmware, uds_poll_hz=args.uds_poll_hz, uds_pairs=args.uds_pairs)
+                       firmware=args.firmware, uds_poll_hz=args.uds_poll_hz, uds_pairs=args.uds_pairs,
+                       uds_window_s=args.uds_windows)
     try:
         report = run_bench(req)
     except BenchError as exc:

@@ -40,6 +40,7 @@ from dbc.busload import LOAD_LIMIT
 from firmware_model.full_car import load_full_car
 from savgs.bench.timing.baseline import CYCLICTEST_GRACE_S, cyclictest_command, ensure_cyclictest, run_cyclictest
 from savgs.bench.timing.environment import cpu_load, pm_qos_zero_latency, sigterm_as_interrupt
+from savgs.bench.timing.interleave import interleaved_figures
 from savgs.bench.timing.rate_files import RateFiles, prepare_rate_files
 from savgs.bench.timing.report import _daemon_hist, build_report
 from savgs.bench.timing.request import (
@@ -139,10 +140,10 @@ UDS_PAIR_KEYS = (*UDS_RATIO_KEYS, "baseline_wake_late_us_p99", "baseline_sensor_
 
 
 def _uds_hil(req: BenchRequest, files: RateFiles, out: Path, tag: str, cpus: tuple[int, ...],
-             tester: bool) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+             tester: bool, window_s: float | None = None) -> tuple[dict[str, Any] | None, dict[str, Any]]:
     """One HIL run with the UDS tester polling at ``req.uds_poll_hz`` (pinned off the daemon's
-    ``cpus``, as a separate tester device would be), or without it: (the tester's result, the
-    daemon's timing)."""
+    ``cpus``, as a separate tester device would be; in alternate windows of ``window_s``), or
+    without it: (the tester's result, the daemon's timing)."""
     workdir = Path(tempfile.mkdtemp(prefix="savgs-bench-uds-"))
     hil_req = _hil_request(req, files, workdir)
     if not tester:
@@ -150,7 +151,8 @@ def _uds_hil(req: BenchRequest, files: RateFiles, out: Path, tag: str, cpus: tup
     hil_req = dataclasses.replace(hil_req, extra_cmd_templates=((
         sys.executable, "-m", "savgs.uds_tester", "poll", "{daemon_yaml}", "{bus_yaml}", repr(req.uds_poll_hz),
         repr(UDS_POLL_MAX_S_PER_RUN_S * req.duration_s), str(workdir / UDS_TESTER_FILE),
-        ",".join(str(c) for c in sorted(other_cpus(cpus)))),))
+        ",".join(str(c) for c in sorted(other_cpus(cpus))),
+        *(() if window_s is None else ("--window-s", repr(window_s)))),))
     try:
         _, timing = _hil_run(hil_req, workdir, out, tag)
         return json.loads((out / f"uds_tester_{tag}.json").read_text()), timing
@@ -176,7 +178,10 @@ def _uds_poll(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_tim
               cpus: tuple[int, ...], log: Log) -> dict[str, Any]:
     """The HIL run again with the UDS tester, against the run without it (``base_timing``); with
     ``req.uds_pairs`` > 1 that many pairs, each further pair run in alternating order (tester
-    second, then first, ...) so that drift between runs minutes apart cancels in the median."""
+    second, then first, ...) so that drift between runs minutes apart cancels in the median; with
+    ``req.uds_window_s`` one run with the tester in alternate windows (``_uds_windows``)."""
+    if req.uds_window_s is not None:
+        return _uds_windows(req, files, out, tag, base_timing, cpus)
     tester, timing = _uds_hil(req, files, out, f"{tag}_uds", cpus, tester=True)
     report = {"poll_hz": req.uds_poll_hz, "tester": tester, **_uds_figures(timing, base_timing)}
     if req.uds_pairs == 1:
@@ -196,6 +201,37 @@ def _uds_poll(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_tim
     for key in UDS_RATIO_KEYS:
         ratios = [p[key] for p in pairs if p[key] is not None]
         report[f"median_{key}"] = statistics.median(ratios) if ratios else None
+    return report
+
+
+UDS_WINDOW_GUARD_S = 0.05   # left out after each switch: a request in flight, the tester waking up
+
+
+def _uds_windows(req: BenchRequest, files: RateFiles, out: Path, tag: str, base_timing: dict[str, Any],
+                 cpus: tuple[int, ...]) -> dict[str, Any]:
+    """One HIL run with the tester polling in alternate windows: its effect from the daemon's
+    per-cycle trace, polling against silent windows of the same run (``interleave``); the figures
+    against the separate run without the tester (``base_timing``) beside them."""
+    window_s = req.uds_window_s
+    assert window_s is not None
+    tester, timing = _uds_hil(req, files, out, f"{tag}_uds_windows", cpus, tester=True, window_s=window_s)
+    assert tester is not None
+    if "trace" not in timing:
+        raise BenchError("--uds-windows needs the daemon's per-cycle trace (timing.trace_cycles); it is off")
+    try:
+        figures = interleaved_figures(timing["trace"], tester["windows_ns"], UDS_WINDOW_GUARD_S)
+    except ValueError as exc:
+        raise BenchError(f"--uds-windows: {exc} (the run is shorter than two windows while the sensors flow)") from None
+    report: dict[str, Any] = {"poll_hz": req.uds_poll_hz, "mode": "windows", "window_s": window_s,
+                              "tester": {k: v for k, v in tester.items() if k != "windows_ns"}}
+    for key in ("wake_late", "sensor_to_command"):
+        f = figures[key]
+        report[f"{key}_us"] = {"p50": f["polling_p50_us"], "p99": f["polling_p99_us"]}
+        report[f"ratio_{key}_p99"] = figures[f"ratio_{key}_p99"]
+        report[f"baseline_{key}_us_p99"] = f["silent_p99_us"]
+    report["interleaved"] = figures
+    report["separate_runs"] = {k: v for k, v in _uds_figures(timing, base_timing).items()
+                               if k.startswith(("ratio_", "baseline_"))}
     return report
 
 
@@ -235,7 +271,9 @@ def run_bench(req: BenchRequest, log: Log = stderr_log) -> dict[str, Any]:
                                           other_dir, out, f"{rate_tag}_{other_build}")[0]
         uds = None
         if req.uds_poll_hz is not None:
-            log(f"HIL {SCENARIO} {req.duration_s:g} s again, with a UDS tester polling at {req.uds_poll_hz:g} Hz")
+            windows = "" if req.uds_window_s is None else f" in alternate {req.uds_window_s:g} s windows"
+            log(f"HIL {SCENARIO} {req.duration_s:g} s again, with a UDS tester polling at {req.uds_poll_hz:g} Hz"
+                f"{windows}")
             uds = _uds_poll(req, files, out, rate_tag, daemon_timing, plan.cpus, log)
     report = build_report(req, plan, files, ct_cmd, ct, ct_cpu, hil, daemon_timing, n_load, qos)
     report["firmware"] = plan.daemon.firmware

@@ -51,6 +51,8 @@ CORNER = "rear"
 # A random road whose run length is the --duration (up to its 10 km record: 360 s at 100 km/h);
 # the controller works all the time, unlike on the bump's flat lead-in and lead-out.
 SCENARIO = "road_a"
+UDS_WINDOW_MIN_S = 0.5               # several tester requests and ~500 cycles per window at 1 kHz
+UDS_MIN_WINDOWS = 4                  # two polling and two silent windows at least
 TRACE_EXTRA_S = 60.0               # daemon cycles traced beyond the duration: it starts before the sim
 RT_PROBE_TIMEOUT_S = 30.0
 US_PER_S = 1e6
@@ -91,6 +93,7 @@ class BenchRequest:
     full_car: bool = False                # the four-corner car on the CAN FD network (daemon/sim/bus configs: full)
     uds_poll_hz: float | None = None      # also a HIL run with a UDS tester polling ReadDataByIdentifier at this rate
     uds_pairs: int = 1                    # runs without/with the tester, alternating order; the median ratio counts
+    uds_window_s: float | None = None     # instead: one run, the tester polling in alternate windows of this length
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,6 +134,13 @@ def preflight(req: BenchRequest) -> Plan:
         raise BenchError(f"--uds-poll-hz must be a finite number > 0, got {req.uds_poll_hz}")
     if req.uds_pairs < 1 or (req.uds_pairs > 1 and req.uds_poll_hz is None):
         raise BenchError(f"--uds-pairs must be >= 1 and needs --uds-poll-hz, got {req.uds_pairs}")
+    if req.uds_window_s is not None:
+        if req.uds_poll_hz is None or req.uds_pairs > 1:
+            raise BenchError("--uds-windows needs --uds-poll-hz and excludes --uds-pairs")
+        if not (math.isfinite(req.uds_window_s) and UDS_WINDOW_MIN_S <= req.uds_window_s
+                <= req.duration_s / UDS_MIN_WINDOWS):
+            raise BenchError(f"--uds-windows must be between {UDS_WINDOW_MIN_S:g} s and the duration / "
+                             f"{UDS_MIN_WINDOWS} ({req.duration_s / UDS_MIN_WINDOWS:g} s), got {req.uds_window_s}")
     data = read_yaml(req.daemon_config)   # a merge patch (daemon_full.yaml) resolved against its base
     if data.get("network") is not None:   # the run's copy lives elsewhere: the network by absolute path
         data["network"] = str((Path(req.daemon_config).resolve().parent / data["network"]).resolve())
