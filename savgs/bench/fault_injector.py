@@ -42,7 +42,9 @@ import can
 import yaml
 
 from common.atomic import write_text
+from common.clock import grid_deadline_ns, realtime_offset_ns, sleep_until_monotonic
 from common.rt import RealtimeSetup
+from common.units import NS_PER_S
 from dbc.codec import Codec, load_codec
 from dbc.e2e import next_counter
 from savgs.paths import DEFAULT_SIM_CONFIG
@@ -109,9 +111,10 @@ def paced_fault_run(bus_yaml: str | Path, max_duration_s: float, start_s: float,
     with can.Bus(interface=iface, fd=cfg.get("fd", False), **cfg[iface]) as bus:
         # the sensors' grid of the simulator (config/sim.yaml align_to_grid): slots at multiples of the
         # period on CLOCK_REALTIME, where the daemon's input wait expects them (daemon.yaml phase_us)
-        wall0_s = math.ceil(time.time() / PERIOD_S) * PERIOD_S
-        t0 = time.monotonic() + (wall0_s - time.time())
-        time.sleep(max(0.0, t0 - time.monotonic()))
+        offset_ns = realtime_offset_ns()
+        t0_ns = grid_deadline_ns(time.monotonic_ns(), offset_ns, round(PERIOD_S * NS_PER_S), 0)
+        t0, wall0_s = t0_ns / NS_PER_S, (t0_ns + offset_ns) / NS_PER_S
+        sleep_until_monotonic(t0)
         t_active = None
         k = 0
         while (now := time.monotonic()) - t0 < max_duration_s:
