@@ -179,7 +179,8 @@ def _check_fault(cmds: list[Command], t_first_bad: float, t_end_bad: float, held
     for name in held:
         i_active = next((i for i, (_, m, _) in enumerate(later) if m[name][0] == "ACTIVE"), None)
         chance = _chance_to_run(cmds, name, t_end_bad, domain)
-        print(f"{name}: ACTIVE again {i_active} cycles after the fault ended (first chance by {chance})")
+        by = "none" if chance is None else f"{1e3 * (chance - t_end_bad):.0f} ms"
+        print(f"{name}: ACTIVE again {i_active} cycles after the fault ended (its first chance ended after {by})")
         if i_active is not None:
             assert i_active >= RECOVER_DEBOUNCE_CYCLES * 0.9
         if chance is not None:
