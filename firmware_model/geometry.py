@@ -67,21 +67,20 @@ def wheel_state(lk: np.ndarray, theta_lw: float) -> tuple[float, float, float, f
     ddby, ddbz = -a * cl, -a * sl       # B''
     # D: intersection of circle(C, c) and circle(B, b).
     qy, qz = by - lk[LK_C_Y], bz - lk[LK_C_Z]
-    dist = math.hypot(qy, qz)
+    dist = math.sqrt(qy * qy + qz * qz)   # not hypot: lengths of order 0.1 m, and the plant's hot path
     x = (c * c - b * b + dist * dist) / (2.0 * dist)
     h = math.sqrt(max(c * c - x * x, 0.0))
     uy, uz = qy / dist, qz / dist
     sgn = lk[LK_BRANCH]
-    dy = lk[LK_C_Y] + x * uy - sgn * h * uz
-    dz = lk[LK_C_Z] + x * uz + sgn * h * uy
-    th2 = math.atan2(dz - lk[LK_C_Z], dy - lk[LK_C_Y])
-    c2, s2 = math.cos(th2), math.sin(th2)
-    e2y, e2z = -c * s2, c * c2          # c e'(th2)
+    # r = D - C = c e(th2): the upper wishbone's direction without atan2, cos and sin of th2
+    ry, rz = x * uy - sgn * h * uz, x * uz + sgn * h * uy
+    dy, dz = lk[LK_C_Y] + ry, lk[LK_C_Z] + rz
+    e2y, e2z = -rz, ry                  # c e'(th2)
     vy, vz = dy - by, dz - bz           # d = D - B, |d| = b
     den = vy * e2y + vz * e2z
     th2d = (vy * dby + vz * dbz) / den
     vdy, vdz = e2y * th2d - dby, e2z * th2d - dbz
-    e2ddy, e2ddz = -c * c2, -c * s2     # c e''(th2)
+    e2ddy, e2ddz = -ry, -rz             # c e''(th2)
     th2dd = -((vdy * vdy + vdz * vdz) + vy * (e2ddy * th2d * th2d - ddby)
               + vz * (e2ddz * th2d * th2d - ddbz)) / den
     vddy = e2ddy * th2d * th2d + e2y * th2dd - ddby
@@ -111,7 +110,7 @@ def sd_state(lk: np.ndarray, theta_lw: float, theta_sl: float
     fy, fz = lk[LK_G_Y] + r * cs, lk[LK_G_Z] + r * ss
     f1y, f1z = -r * ss, r * cs
     sy, sz = fy - ey, fz - ez
-    length = math.hypot(sy, sz)
+    length = math.sqrt(sy * sy + sz * sz)
     l_lw = -(sy * e1y + sz * e1z) / length
     l_sl = (sy * f1y + sz * f1z) / length
     l_lw_lw = ((e1y * e1y + e1z * e1z) - (sy * e2y + sz * e2z) - l_lw * l_lw) / length
