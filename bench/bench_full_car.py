@@ -12,7 +12,14 @@ the Python cycle loop, and the C step in the compiled cycle loop (``savgs.compil
 the largest command difference C vs Python, and whether the compiled loop's commands equal the
 Python loop's with the same C step bit for bit.
 
-    PYTHONPATH=$PWD .venv/bin/python bench/bench_full_car.py [--duration 60]
+The passive run and the headline build are made ``--repeats`` times (default 3), alternating:
+``realtime_factor`` is from the medians, ``realtime_factor_best`` from the shortest walls. On a
+shared VM other processes only ever add time, so the shortest of repeated runs is the closest
+estimate of what the code costs on this core (the rule of Python's ``timeit``); the median is what a
+run typically sees. Both are reported, and the target is judged on each (``target_met``,
+``target_met_best``).
+
+    PYTHONPATH=$PWD .venv/bin/python bench/bench_full_car.py [--duration 60] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -57,7 +64,10 @@ def _pin_one_core() -> int | None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3, help="passive and headline runs, alternating (>= 1)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {args.repeats}")
     cpu = _pin_one_core()
     actuator = load_actuator(CONFIG / "actuator.yaml")
     # Baseline: the quarter car (rear corner), same road, same definitions.
@@ -74,30 +84,41 @@ def main() -> None:
     car = load_full_car(CONFIG / "full_car.yaml")
     inputs = full_car_inputs(car, str(CONFIG / "scenarios.yaml"), SCENARIO, DT_S, args.duration)
     passive = fcm.run_passive(car, actuator, inputs)
+    passive_walls = [passive.wall_s]
     builds: dict[str, Any] = {}
     # Same run, same road, same sensor seeds: the Python step, the C step called from the Python
     # cycle loop, the C step in the compiled cycle loop (savgs.compiled_mil; the headline).
-    for name, firmware, compiled in BUILDS:
+    def savgs_run(firmware: str, compiled: bool) -> fcm.FullCarRun:
         controllers = fcm.corner_controllers(car, str(CONFIG / "firmware.yaml"), {}, firmware)
-        run = fcm.run_savgs(car, actuator, inputs, controllers, fcm.corner_sensors(car, str(CONFIG / "sensors.yaml"),
-                                                                                   None), compiled=compiled)
+        return fcm.run_savgs(car, actuator, inputs, controllers, fcm.corner_sensors(car, str(CONFIG / "sensors.yaml"),
+                                                                                    None), compiled=compiled)
+
+    for name, firmware, compiled in BUILDS:
+        run = savgs_run(firmware, compiled)
         builds[name] = {"savgs_wall_s": run.wall_s,
                         "realtime_factor": args.duration / (passive.wall_s + run.wall_s),
                         "savgs_outside_plant_share": max(0.0, run.wall_s - passive.wall_s) / run.wall_s,
                         "commands": run.commands_rad_s}
     active = run
-    wall = passive.wall_s + active.wall_s
+    savgs_walls = [active.wall_s]
+    for _ in range(args.repeats - 1):   # the headline again, alternating with the passive run
+        passive_walls.append(fcm.run_passive(car, actuator, inputs).wall_s)
+        savgs_walls.append(savgs_run(*BUILDS[-1][1:]).wall_s)
+    passive_wall, savgs_wall = float(np.median(passive_walls)), float(np.median(savgs_walls))
+    wall = passive_wall + savgs_wall
     rt = args.duration / wall
+    rt_best = args.duration / (min(passive_walls) + min(savgs_walls))
     commands = {name: builds[name].pop("commands") for name, _, _ in BUILDS}
     agree = float(np.max(np.abs(commands["c"] - commands["python"])))
     compiled_equal = bool(np.array_equal(commands["c"], commands["c_compiled_loop"]))
     print(json.dumps({
         "bench": f"MIL {SCENARIO} passive + SAVGS, full car vs quarter car", "simulated_s": args.duration,
         "cpu": cpu,
-        "full_car_c_firmware": {"passive_wall_s": passive.wall_s, "savgs_wall_s": active.wall_s,
-                                "realtime_factor": rt,
-                                "plant_only_realtime_factor": args.duration / passive.wall_s,
-                                "savgs_outside_plant_share": max(0.0, active.wall_s - passive.wall_s) / active.wall_s,
+        "full_car_c_firmware": {"passive_wall_s": passive_wall, "savgs_wall_s": savgs_wall,
+                                "passive_walls_s": passive_walls, "savgs_walls_s": savgs_walls,
+                                "realtime_factor": rt, "realtime_factor_best": rt_best,
+                                "plant_only_realtime_factor": args.duration / passive_wall,
+                                "savgs_outside_plant_share": max(0.0, savgs_wall - passive_wall) / savgs_wall,
                                 "energy_residual_rel": max(passive.energy_residual_rel(),
                                                            active.energy_residual_rel())},
         "baseline_quarter_car": {"passive_wall_s": q_passive.wall_s, "savgs_wall_s": q_active.wall_s,
@@ -109,7 +130,8 @@ def main() -> None:
                      builds["c_compiled_loop"]["realtime_factor"] / builds["python"]["realtime_factor"],
                      "max_command_difference_rad_s": agree,
                      "compiled_loop_commands_equal_to_c": compiled_equal},
-        "target_realtime_factor": 20.0, "target_met": rt >= 20.0, "machine_load_1min": os.getloadavg()[0],
+        "target_realtime_factor": 20.0, "target_met": rt >= 20.0, "target_met_best": rt_best >= 20.0,
+        "machine_load_1min": os.getloadavg()[0],
     }, indent=2))
 
 

@@ -19,9 +19,12 @@ import math
 import numpy as np
 
 # Layout of the linkage array (lengths in m, angles in rad).
+# LK_E_ALONG / LK_E_ACROSS: E - A in the lower wishbone's own frame (E_RADIUS, E_ANGLE as a vector,
+# so that E follows from cos and sin of theta_lw without a second pair of its own).
 (LK_A_Y, LK_A_Z, LK_C_Y, LK_C_Z, LK_LW_LEN, LK_UPRIGHT_LEN, LK_UW_LEN, LK_E_RADIUS, LK_E_ANGLE,
- LK_W_ALONG, LK_W_ACROSS, LK_G_Y, LK_G_Z, LK_SL_LEN, LK_BRANCH, LK_W_Z0, LK_THETA_LW0) = range(17)
-LINKAGE_SIZE = 17
+ LK_W_ALONG, LK_W_ACROSS, LK_G_Y, LK_G_Z, LK_SL_LEN, LK_BRANCH, LK_W_Z0, LK_THETA_LW0, LK_E_ALONG,
+ LK_E_ACROSS) = range(19)
+LINKAGE_SIZE = 19
 
 NEWTON_TOL_M = 1e-13
 NEWTON_MAX_ITER = 30
@@ -52,16 +55,21 @@ def make_linkage(a: tuple[float, float], b: tuple[float, float], c: tuple[float,
     qy, qz = by - cy, bz - cz
     branch = 1.0 if (qy * (dz - cz) - qz * (dy - cy)) > 0.0 else -1.0
     lk = np.array([ay, az, cy, cz, lw_len, upright_len, uw_len, e_radius, e_angle, w_along, w_across,
-                   gy, gz, sl_length_m, branch, wz, theta_lw0])
+                   gy, gz, sl_length_m, branch, wz, theta_lw0, e_radius * math.cos(e_angle),
+                   e_radius * math.sin(e_angle)])
     return lk
 
 
 def wheel_state(lk: np.ndarray, theta_lw: float) -> tuple[float, float, float, float, float, float]:
     """Wheel centre (y, z) and its first and second derivatives with respect to theta_lw."""
+    return wheel_state_cs(lk, math.cos(theta_lw), math.sin(theta_lw))
+
+
+def wheel_state_cs(lk: np.ndarray, cl: float, sl: float) -> tuple[float, float, float, float, float, float]:
+    """``wheel_state`` from cos and sin of theta_lw (the plant takes them once for both states)."""
     a = lk[LK_LW_LEN]
     c = lk[LK_UW_LEN]
     b = lk[LK_UPRIGHT_LEN]
-    cl, sl = math.cos(theta_lw), math.sin(theta_lw)
     by, bz = lk[LK_A_Y] + a * cl, lk[LK_A_Z] + a * sl
     dby, dbz = -a * sl, a * cl          # B'
     ddby, ddbz = -a * cl, -a * sl       # B''
@@ -100,11 +108,17 @@ def sd_state(lk: np.ndarray, theta_lw: float, theta_sl: float
              ) -> tuple[float, float, float, float, float, float]:
     """SD length and its partial derivatives: l, ∂l/∂θ_LW, ∂l/∂θ_SL, ∂²l/∂θ_LW²,
     ∂²l/∂θ_LW∂θ_SL, ∂²l/∂θ_SL²."""
-    ang = theta_lw + lk[LK_E_ANGLE]
-    re = lk[LK_E_RADIUS]
-    ey, ez = lk[LK_A_Y] + re * math.cos(ang), lk[LK_A_Z] + re * math.sin(ang)
-    e1y, e1z = -re * math.sin(ang), re * math.cos(ang)
-    e2y, e2z = -re * math.cos(ang), -re * math.sin(ang)
+    return sd_state_cs(lk, math.cos(theta_lw), math.sin(theta_lw), theta_sl)
+
+
+def sd_state_cs(lk: np.ndarray, cl: float, sl: float, theta_sl: float
+                ) -> tuple[float, float, float, float, float, float]:
+    """``sd_state`` from cos and sin of theta_lw."""
+    ery = cl * lk[LK_E_ALONG] - sl * lk[LK_E_ACROSS]   # E - A, rotated by theta_lw
+    erz = sl * lk[LK_E_ALONG] + cl * lk[LK_E_ACROSS]
+    ey, ez = lk[LK_A_Y] + ery, lk[LK_A_Z] + erz
+    e1y, e1z = -erz, ery
+    e2y, e2z = -ery, -erz
     r = lk[LK_SL_LEN]
     cs, ss = math.cos(theta_sl), math.sin(theta_sl)
     fy, fz = lk[LK_G_Y] + r * cs, lk[LK_G_Z] + r * ss

@@ -226,8 +226,8 @@ def stored_energy_j(x, bv, jac, pv, lk, dv):
         o = BODY_STATES + i * CORNER_STATES
         p = pv[i]
         th, w = x[o + C_TH_LW], x[o + C_W_LW]
-        _, wz, w1y, w1z, _, _ = plant._wheel_state(lk[i], th)
-        length = plant._sd_state(lk[i], th, x[o + C_TH_SL])[0]
+        (_, wz, w1y, w1z, _, _), sd = plant.kinematics(lk[i], th, x[o + C_TH_SL])
+        length = sd[0]
         w_sl = 0.0 if p[plant.PV_LOCKED] > 0.5 else x[o + C_W_SL]
         z_f = jac[i, 0] * x[B_Z] + jac[i, 1] * x[B_TH] + jac[i, 2] * x[B_PHI]
         v_f = jac[i, 0] * x[B_VZ] + jac[i, 1] * x[B_WTH] + jac[i, 2] * x[B_WPHI]

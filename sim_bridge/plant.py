@@ -16,6 +16,7 @@ drive, and the damper and gearbox losses are integrated as extra states by the s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -26,8 +27,16 @@ from firmware_model import geometry as geo
 from firmware_model.vehicle import CornerDesign
 from sim_bridge import actuator as act
 
-_wheel_state = numba.njit(cache=False)(geo.wheel_state)
-_sd_state = numba.njit(cache=False)(geo.sd_state)
+_wheel_state_cs = numba.njit(cache=False)(geo.wheel_state_cs)
+_sd_state_cs = numba.njit(cache=False)(geo.sd_state_cs)
+
+
+@numba.njit(cache=False)
+def kinematics(lk, th, th_sl):
+    """``geometry.wheel_state`` and ``geometry.sd_state`` at one θ_LW, its cos and sin taken once
+    (the hot path of every right-hand side)."""
+    cl, sl = math.cos(th), math.sin(th)
+    return _wheel_state_cs(lk, cl, sl), _sd_state_cs(lk, cl, sl, th_sl)
 
 # State layout.
 (X_ZS, X_VS, X_TH_LW, X_W_LW, X_TH_SL, X_W_SL, X_TH_REF, X_INTEG,
@@ -68,8 +77,7 @@ def corner_forces(th, w, th_sl, w_sl, z_frame_m, v_frame_m_s, height_m, height_r
     ∂l/∂θ_LW, ∂l/∂θ_SL, the SD compression speed, damper and SD forces (compression +), the
     wheel-centre vertical velocity, the tyre deflection and the tyre force (up on the wheel, ≥ 0:
     the tyre leaves the ground)."""
-    wy, wz, w1y, w1z, w2y, w2z = _wheel_state(lk, th)
-    length, l_lw, l_sl, _, _, _ = _sd_state(lk, th, th_sl)
+    (wy, wz, w1y, w1z, w2y, w2z), (length, l_lw, l_sl, _, _, _) = kinematics(lk, th, th_sl)
     v_comp = -(l_lw * w + l_sl * w_sl)
     f_damper = _damper_force(pv, v_comp)
     f_sd = pv[PV_PRELOAD] + pv[PV_K_SPRING] * (pv[PV_L0] - length) + f_damper
@@ -204,8 +212,8 @@ def stored_energy_j(x, pv, lk, dv):
     """Kinetic + gravitational + spring energy (tyre work is counted as a flow)."""
     m_s, m_u, g = pv[PV_MS], pv[PV_MU], pv[PV_G]
     th, w = x[X_TH_LW], x[X_W_LW]
-    wy, wz, w1y, w1z, _, _ = _wheel_state(lk, th)
-    length = _sd_state(lk, th, x[X_TH_SL])[0]
+    (wy, wz, w1y, w1z, _, _), sd = kinematics(lk, th, x[X_TH_SL])
+    length = sd[0]
     w_sl = 0.0 if pv[PV_LOCKED] > 0.5 else x[X_W_SL]
     vu_z = x[X_VS] + w1z * w
     vu_y = w1y * w
