@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -33,6 +32,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from common.units import TWO_PI
 from firmware_model.c_law import CFirmwareController, NativeStep
 from sim_bridge import full_car_plant as fc
 from sim_bridge import plant
@@ -42,7 +42,6 @@ from sim_bridge.sensors import Sensor, chain_step
 SENSOR_ORDER = ("sprung_accel", "unsprung_accel", "lvdt", "encoder")
 (CH_A, CH_B, CH_LO, CH_HI, CH_SPAN, CH_SCALE) = range(6)
 CHAIN_FLOATS = 6
-TWO_PI = 2.0 * math.pi
 
 _STEP_C = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double,
                            ctypes.c_double, ctypes.c_double, ctypes.c_void_p)

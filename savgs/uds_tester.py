@@ -37,6 +37,7 @@ from udsoncan.common.DidCodec import DidCodec
 from udsoncan.connections import PythonIsoTpConnection
 
 from common.atomic import write_text
+from common.units import NS_PER_S
 from daemon.diagnostics.config import DiagnosticsConfig
 from daemon.diagnostics.dids import FAULT_HEADER, FAULT_INPUT, SHA256_BYTES, STATE_CORNER, STATE_HEADER, TIMING
 from daemon.diagnostics.host import CAN_STD_MASK, software_version
@@ -50,7 +51,6 @@ CAL_BYTES = 2
 REQUEST_TIMEOUT_S = 5.0
 P2_TIMEOUT_S = 1.0           # generous against the server's 50 ms: the VM stalls (DESIGN §6)
 CONNECT_TRIES = 50
-NS_PER_S = 1_000_000_000
 UDS_ERRORS = (udsoncan.exceptions.TimeoutException, udsoncan.exceptions.NegativeResponseException,
               udsoncan.exceptions.InvalidResponseException, udsoncan.exceptions.UnexpectedResponseException)
 

@@ -27,11 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from common.units import NS_PER_S, NS_PER_US
 from daemon.timing import P50, P99, TRACE_NONE
 
 CI_LOW, CI_HIGH = 2.5, 97.5
-NS_PER_US = 1000.0
-NS_PER_S = 1e9
 
 
 def _percentile_us(values_ns: np.ndarray, q: float) -> float | None:
